@@ -1,0 +1,19 @@
+//! rigmo: the RigMo rig representation (Gaussian bones, geodesic-aware skinning, root and
+//! per-bone SE(3) tracks, LBS) and the per-sequence solver that finds such a rig for one
+//! vertex cache. This crate never reads or writes asset formats; the converter does.
+
+pub mod error;
+pub mod gaussian;
+pub mod geodesic;
+pub mod math;
+pub mod metrics;
+pub mod rig;
+pub mod skinning;
+pub mod solver;
+
+pub use error::RigError;
+pub use gaussian::GaussianBone;
+pub use math::Rigid;
+pub use rig::Rig;
+pub use skinning::{Influences, MAX_INFLUENCES};
+pub use solver::{solve, Progress, Sequence, SolveReport, SolverConfig};

@@ -1,0 +1,67 @@
+//! The rig a solve produces and writers consume: Gaussian bones, sparse influences, a root
+//! SE(3) track and per-bone SE(3) tracks. Index letters: i = vertex, k = bone, t = frame.
+
+use crate::gaussian::GaussianBone;
+use crate::math::Rigid;
+use crate::skinning::{skin_points_lbs, Influences};
+use glam::DVec3;
+
+#[derive(Clone, Debug)]
+pub struct Rig {
+    /// [K] Gaussian bones in the rest pose; each bone's joint sits at its centre.
+    pub bones: Vec<GaussianBone>,
+    /// [N] top-4 influences; bone indices are into `bones`.
+    pub influences: Vec<Influences>,
+    /// [T] root motion T_root(t).
+    pub root: Vec<Rigid>,
+    /// [T, K] local motion T_k,local(t), so the bone's full motion is T_root · T_k,local,
+    /// mapping rest-pose points to frame t.
+    pub local: Vec<Rigid>,
+}
+
+impl Rig {
+    pub fn bone_count(&self) -> usize {
+        self.bones.len()
+    }
+
+    pub fn frame_count(&self) -> usize {
+        self.root.len()
+    }
+
+    /// T_k(t) = T_root(t) · T_k,local(t), [K] for one frame.
+    pub fn bone_transforms(&self, t: usize) -> Vec<Rigid> {
+        let k = self.bones.len();
+        self.local[t * k..(t + 1) * k].iter().map(|l| self.root[t].compose(l)).collect()
+    }
+
+    /// Builds the local tracks from full bone motions `world` [T, K] and a root track [T].
+    pub fn from_world_tracks(bones: Vec<GaussianBone>, influences: Vec<Influences>, root: Vec<Rigid>, world: &[Rigid]) -> Rig {
+        let k = bones.len();
+        let local = world
+            .iter()
+            .enumerate()
+            .map(|(idx, m)| root[idx / k.max(1)].inverse().compose(m))
+            .collect();
+        Rig { bones, influences, root, local }
+    }
+
+    /// Skinned positions of frame `t`: [N].
+    pub fn deform(&self, rest: &[DVec3], t: usize) -> Vec<DVec3> {
+        skin_points_lbs(rest, &self.influences, &self.bone_transforms(t))
+    }
+
+    /// Bones that carry weight on at least one vertex.
+    pub fn used_bones(&self) -> usize {
+        let mut used = vec![false; self.bones.len()];
+        for inf in &self.influences {
+            for (k, _) in inf.iter() {
+                used[k as usize] = true;
+            }
+        }
+        used.iter().filter(|u| **u).count()
+    }
+
+    pub fn max_influences_used(&self) -> usize {
+        self.influences.iter().map(|i| i.count()).max().unwrap_or(0)
+    }
+}

@@ -1,0 +1,141 @@
+//! Linear blend skinning and the weight helpers every path shares (solver, network,
+//! writers). Index letters: i = vertex, k = bone, t = frame.
+
+use crate::math::Rigid;
+use glam::DVec3;
+
+/// Influence slots per vertex: what glTF's `JOINTS_0`/`WEIGHTS_0` and the paper's
+/// top-K_s sparsification hold.
+pub const MAX_INFLUENCES: usize = 4;
+
+/// Up to four (bone, weight) pairs of one vertex. Unused slots hold bone 0 and weight 0.
+#[derive(Clone, Copy, Debug, PartialEq, Default)]
+pub struct Influences {
+    pub bones: [u32; MAX_INFLUENCES],
+    pub weights: [f64; MAX_INFLUENCES],
+}
+
+impl Influences {
+    pub fn one_hot(bone: u32) -> Self {
+        let mut inf = Influences::default();
+        inf.bones[0] = bone;
+        inf.weights[0] = 1.0;
+        inf
+    }
+
+    /// Non-zero slots.
+    pub fn iter(&self) -> impl Iterator<Item = (u32, f64)> + '_ {
+        self.bones.iter().copied().zip(self.weights.iter().copied()).filter(|(_, w)| *w > 0.0)
+    }
+
+    pub fn count(&self) -> usize {
+        self.weights.iter().filter(|w| **w > 0.0).count()
+    }
+}
+
+/// Skins rest points with per-bone transforms of one frame.
+///
+/// `rest`: [N], `influences`: [N], `transforms`: [K] → returns [N].
+pub fn skin_points_lbs(rest: &[DVec3], influences: &[Influences], transforms: &[Rigid]) -> Vec<DVec3> {
+    rest.iter()
+        .zip(influences)
+        .map(|(p, inf)| {
+            let mut out = DVec3::ZERO;
+            for (k, w) in inf.iter() {
+                out += w * transforms[k as usize].apply(*p);
+            }
+            out
+        })
+        .collect()
+}
+
+/// Divides each row of a dense weight matrix by its sum (`eps` guards empty rows, as in the
+/// paper's refinement with ε = 1e-8). `weights`: [N, K] row-major.
+pub fn normalize_weights(weights: &mut [f64], bones: usize, eps: f64) {
+    for row in weights.chunks_mut(bones) {
+        let sum: f64 = row.iter().sum();
+        let inv = 1.0 / (sum + eps);
+        for w in row.iter_mut() {
+            *w *= inv;
+        }
+    }
+}
+
+/// Keeps the `max_influences` largest weights of each dense row [N, K] and renormalises
+/// them to sum to one. Ties go to the lower bone index, so the result is deterministic.
+pub fn resize_influences(weights: &[f64], bones: usize, max_influences: usize) -> Vec<Influences> {
+    let keep = max_influences.clamp(1, MAX_INFLUENCES);
+    weights
+        .chunks(bones)
+        .map(|row| {
+            let mut order: Vec<usize> = (0..bones).collect();
+            order.sort_by(|&a, &b| row[b].partial_cmp(&row[a]).unwrap_or(std::cmp::Ordering::Equal).then(a.cmp(&b)));
+            let mut inf = Influences::default();
+            let mut sum = 0.0;
+            for (slot, &k) in order.iter().take(keep).enumerate() {
+                if row[k] > 0.0 {
+                    inf.bones[slot] = k as u32;
+                    inf.weights[slot] = row[k];
+                    sum += row[k];
+                }
+            }
+            if sum > 0.0 {
+                for w in inf.weights.iter_mut() {
+                    *w /= sum;
+                }
+            } else if bones > 0 {
+                inf = Influences::one_hot(order[0] as u32);
+            }
+            inf
+        })
+        .collect()
+}
+
+/// Sorts the non-zero slots by descending weight (ties by bone) and clears the rest, the
+/// canonical form writers and tests compare.
+pub fn canonical_influences(inf: &Influences) -> Influences {
+    let mut pairs: Vec<(u32, f64)> = inf.iter().collect();
+    pairs.sort_by(|a, b| b.1.partial_cmp(&a.1).unwrap_or(std::cmp::Ordering::Equal).then(a.0.cmp(&b.0)));
+    let mut out = Influences::default();
+    for (slot, (k, w)) in pairs.into_iter().enumerate() {
+        out.bones[slot] = k;
+        out.weights[slot] = w;
+    }
+    out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::DQuat;
+
+    #[test]
+    fn lbs_blends_two_transforms() {
+        let rest = [DVec3::new(1.0, 0.0, 0.0)];
+        let mut inf = Influences::default();
+        inf.bones = [0, 1, 0, 0];
+        inf.weights = [0.25, 0.75, 0.0, 0.0];
+        let t = [Rigid::translation(DVec3::new(0.0, 4.0, 0.0)), Rigid::from_quat_trans(DQuat::from_rotation_z(std::f64::consts::FRAC_PI_2), DVec3::ZERO)];
+        let out = skin_points_lbs(&rest, &[inf], &t);
+        let expect = 0.25 * DVec3::new(1.0, 4.0, 0.0) + 0.75 * DVec3::new(0.0, 1.0, 0.0);
+        assert!((out[0] - expect).length() < 1e-12);
+    }
+
+    #[test]
+    fn resize_keeps_largest_and_renormalises() {
+        let w = [0.1, 0.4, 0.05, 0.2, 0.25];
+        let inf = resize_influences(&w, 5, 2);
+        assert_eq!(&inf[0].bones[..2], &[1, 4]);
+        assert!((inf[0].weights[0] - 0.4 / 0.65).abs() < 1e-12);
+        assert!((inf[0].weights.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+        assert_eq!(inf[0].weights[2], 0.0);
+    }
+
+    #[test]
+    fn normalize_handles_empty_rows() {
+        let mut w = vec![0.0, 0.0, 1.0, 3.0];
+        normalize_weights(&mut w, 2, 1e-8);
+        assert_eq!(&w[..2], &[0.0, 0.0]);
+        assert!((w[2] - 0.25).abs() < 1e-8);
+    }
+}

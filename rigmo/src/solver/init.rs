@@ -1,0 +1,165 @@
+//! Initialisation by motion-aware clustering: vertices are grouped by which rigid motion
+//! explains their trajectory (Lloyd iterations where a cluster's "centre" is its per-frame
+//! rigid transform), and clusters grow by splitting the worst-fit one (LBG-style), so the
+//! bone count climbs to K instead of collapsing.
+
+use super::{Progress, Sequence};
+use crate::math::{ProcrustesSums, Rigid};
+use rayon::prelude::*;
+use std::cmp::Ordering;
+
+const LLOYD_ITERATIONS: usize = 4;
+
+/// Cluster label per vertex, labels 0..K' with K' ≤ `k`.
+pub fn cluster(seq: &Sequence, samples: &[usize], k: usize, seed: u64, progress: &mut dyn FnMut(Progress)) -> Vec<u32> {
+    let n = seq.vertices;
+    let s = samples.len();
+    let diag = seq.diagonal();
+    // A cluster whose RMS residual is below 1e-6 of the diagonal is already exact.
+    let exact = (1e-6 * diag).powi(2) * s as f64;
+    let mut labels = vec![0u32; n];
+    let mut kc = 1usize;
+    let mut round = 0u64;
+    loop {
+        progress(Progress::Clustering { clusters: kc, target: k });
+        let mut motions = fit(seq, samples, &labels, kc);
+        for _ in 0..LLOYD_ITERATIONS {
+            let changed = reassign(seq, samples, &motions, kc, &mut labels);
+            kc = compact(&mut labels, kc);
+            motions = fit(seq, samples, &labels, kc);
+            if changed == 0 {
+                break;
+            }
+        }
+        if kc >= k {
+            break;
+        }
+        let errors = vertex_errors(seq, samples, &motions, kc, &labels);
+        let mut cluster_err = vec![0.0; kc];
+        let mut size = vec![0usize; kc];
+        for i in 0..n {
+            cluster_err[labels[i] as usize] += errors[i];
+            size[labels[i] as usize] += 1;
+        }
+        let mut order: Vec<usize> = (0..kc).collect();
+        order.sort_by(|&a, &b| cluster_err[b].partial_cmp(&cluster_err[a]).unwrap_or(Ordering::Equal).then(a.cmp(&b)));
+        let target = (2 * kc).min(k);
+        let mut next = kc;
+        for c in order {
+            if next >= target {
+                break;
+            }
+            if size[c] < 2 || cluster_err[c] <= exact * size[c] as f64 {
+                continue;
+            }
+            split(seq, &errors, &mut labels, c as u32, next as u32, seed.wrapping_add(round));
+            next += 1;
+        }
+        round += 1;
+        if next == kc {
+            break;
+        }
+        kc = next;
+    }
+    labels
+}
+
+/// Per-cluster rigid motion at each sampled frame: [S, Kc].
+fn fit(seq: &Sequence, samples: &[usize], labels: &[u32], kc: usize) -> Vec<Rigid> {
+    samples
+        .par_iter()
+        .flat_map_iter(|&t| {
+            let mut sums = vec![ProcrustesSums::default(); kc];
+            for (i, &l) in labels.iter().enumerate() {
+                sums[l as usize].add(1.0, seq.rest[i], seq.pos(t, i));
+            }
+            sums.into_iter().map(|s| s.solve(&glam::DMat3::IDENTITY).unwrap_or_default()).collect::<Vec<_>>()
+        })
+        .collect()
+}
+
+fn trajectory_error(seq: &Sequence, samples: &[usize], motions: &[Rigid], kc: usize, c: usize, i: usize) -> f64 {
+    let p = seq.rest[i];
+    let mut e = 0.0;
+    for (j, &t) in samples.iter().enumerate() {
+        e += (motions[j * kc + c].apply(p) - seq.pos(t, i)).length_squared();
+    }
+    e
+}
+
+fn vertex_errors(seq: &Sequence, samples: &[usize], motions: &[Rigid], kc: usize, labels: &[u32]) -> Vec<f64> {
+    (0..seq.vertices).into_par_iter().map(|i| trajectory_error(seq, samples, motions, kc, labels[i] as usize, i)).collect()
+}
+
+/// Moves each vertex to the cluster whose motion fits it best; a vertex only moves when
+/// the gain is real, so clusters with identical motion keep their members. Returns how
+/// many moved.
+fn reassign(seq: &Sequence, samples: &[usize], motions: &[Rigid], kc: usize, labels: &mut [u32]) -> usize {
+    labels
+        .par_iter_mut()
+        .enumerate()
+        .map(|(i, label)| {
+            let current = *label as usize;
+            let cur_err = trajectory_error(seq, samples, motions, kc, current, i);
+            let mut best = (cur_err, current);
+            for c in 0..kc {
+                if c == current {
+                    continue;
+                }
+                let e = trajectory_error(seq, samples, motions, kc, c, i);
+                if e < best.0 * (1.0 - 1e-9) {
+                    best = (e, c);
+                }
+            }
+            if best.1 != current {
+                *label = best.1 as u32;
+                1
+            } else {
+                0
+            }
+        })
+        .sum()
+}
+
+/// Renumbers labels to 0..K' after clusters emptied, keeping their order.
+fn compact(labels: &mut [u32], kc: usize) -> usize {
+    let mut used = vec![false; kc];
+    for &l in labels.iter() {
+        used[l as usize] = true;
+    }
+    let mut remap = vec![0u32; kc];
+    let mut next = 0u32;
+    for c in 0..kc {
+        if used[c] {
+            remap[c] = next;
+            next += 1;
+        }
+    }
+    for l in labels.iter_mut() {
+        *l = remap[*l as usize];
+    }
+    next as usize
+}
+
+/// Splits cluster `c`: the half of its vertices nearest (in the rest pose) to one of its
+/// worst-fit vertices becomes cluster `new`.
+fn split(seq: &Sequence, errors: &[f64], labels: &mut [u32], c: u32, new: u32, seed: u64) {
+    let mut members: Vec<usize> = (0..labels.len()).filter(|&i| labels[i] == c).collect();
+    members.sort_by(|&a, &b| errors[b].partial_cmp(&errors[a]).unwrap_or(Ordering::Equal).then(a.cmp(&b)));
+    // Seed 0 takes the worst vertex; other seeds pick among the few worst.
+    let pick = if seed == 0 { 0 } else { (splitmix(seed) % members.len().min(8) as u64) as usize };
+    let anchor = seq.rest[members[pick]];
+    let mut by_distance: Vec<(f64, usize)> = members.iter().map(|&i| ((seq.rest[i] - anchor).length_squared(), i)).collect();
+    let half = by_distance.len() / 2;
+    by_distance.select_nth_unstable_by(half.max(1) - 1, |a, b| a.0.partial_cmp(&b.0).unwrap_or(Ordering::Equal).then(a.1.cmp(&b.1)));
+    for &(_, i) in &by_distance[..half.max(1)] {
+        labels[i] = new;
+    }
+}
+
+fn splitmix(mut x: u64) -> u64 {
+    x = x.wrapping_add(0x9E37_79B9_7F4A_7C15);
+    x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
+    x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
+    x ^ (x >> 31)
+}

@@ -1,0 +1,340 @@
+//! Per-sequence rig solver: finds K rigid bones, their per-frame SE(3) motion and sparse
+//! skinning weights for one vertex cache, by alternating closed-form steps:
+//! motion-aware clustering (init) → [weights by simplex-constrained least squares →
+//! transforms by residual weighted Procrustes]*, then Gaussian bones fitted to the weights.
+//!
+//! Shapes: rest [N], frames [T, N] (i = vertex, t = frame, k = bone). Bone motions
+//! `world` are [T, K]: `world[t*K + k]` maps rest positions to frame t.
+
+mod init;
+pub mod qp;
+mod transforms;
+mod weights;
+
+use crate::error::RigError;
+use crate::gaussian::GaussianBone;
+use crate::math::{ProcrustesSums, Rigid};
+use crate::metrics::bbox;
+use crate::rig::Rig;
+use crate::skinning::{Influences, MAX_INFLUENCES};
+use glam::DVec3;
+use rayon::prelude::*;
+use serde::Serialize;
+
+/// Solver settings; every field is a CLI flag of `rigmo convert`.
+#[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct SolverConfig {
+    /// Bones requested (K).
+    pub bones: usize,
+    /// Influences per vertex (1..=4).
+    pub max_influences: usize,
+    /// Upper bound on weight/transform alternations.
+    pub iterations: usize,
+    /// Stop when E_RMS improves by less than this fraction for `patience` iterations.
+    pub tolerance: f64,
+    pub patience: usize,
+    /// Picks among near-worst vertices when splitting clusters; the same seed gives the
+    /// same bytes.
+    pub seed: u64,
+    /// Candidate bones per vertex in the weight step, beyond the ones it already uses.
+    pub candidates: usize,
+    /// Frames used by clustering and candidate selection (evenly spaced, incl. first/last).
+    pub sample_frames: usize,
+}
+
+impl Default for SolverConfig {
+    fn default() -> Self {
+        SolverConfig { bones: 32, max_influences: 4, iterations: 30, tolerance: 1e-3, patience: 3, seed: 0, candidates: 6, sample_frames: 24 }
+    }
+}
+
+/// What happened during a solve, for reports.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct SolveReport {
+    pub bones_requested: usize,
+    pub bones_used: usize,
+    /// Bones removed at the end because no vertex kept weight on them.
+    pub bones_pruned: usize,
+    /// Bones that died during the alternation and were re-seeded on the worst-fit region.
+    pub bones_reseeded: usize,
+    pub iterations: usize,
+    /// E_RMS after initialisation and after each iteration.
+    pub e_rms_history: Vec<f64>,
+}
+
+/// One progress event: which stage and, during the alternation, the current E_RMS.
+#[derive(Clone, Debug)]
+pub enum Progress {
+    Clustering { clusters: usize, target: usize },
+    Iteration { iteration: usize, of: usize, e_rms: f64 },
+}
+
+/// Borrowed view of a sequence: rest positions and frames as stored by the converter.
+pub struct Sequence<'a> {
+    /// [N] rest pose (the first frame).
+    pub rest: &'a [DVec3],
+    /// [T, N] positions, frame-major.
+    pub frames: &'a [[f32; 3]],
+    pub vertices: usize,
+    pub frame_count: usize,
+}
+
+impl<'a> Sequence<'a> {
+    pub fn new(rest: &'a [DVec3], frames: &'a [[f32; 3]]) -> Result<Self, RigError> {
+        let n = rest.len();
+        if n == 0 {
+            return Err(RigError::NoVertices);
+        }
+        if frames.is_empty() {
+            return Err(RigError::NoFrames);
+        }
+        if frames.len() % n != 0 {
+            return Err(RigError::FrameSizeMismatch { got: frames.len(), frames: frames.len() / n, vertices: n });
+        }
+        for (idx, p) in frames.iter().enumerate() {
+            if !p.iter().all(|c| c.is_finite()) {
+                return Err(RigError::NonFinite { frame: idx / n, vertex: idx % n });
+            }
+        }
+        for (i, p) in rest.iter().enumerate() {
+            if !p.is_finite() {
+                return Err(RigError::NonFinite { frame: 0, vertex: i });
+            }
+        }
+        Ok(Sequence { rest, frames, vertices: n, frame_count: frames.len() / n })
+    }
+
+    #[inline]
+    pub fn pos(&self, t: usize, i: usize) -> DVec3 {
+        let p = self.frames[t * self.vertices + i];
+        DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+    }
+
+    pub fn diagonal(&self) -> f64 {
+        let (lo, hi) = bbox(self.rest);
+        (hi - lo).length()
+    }
+}
+
+/// Evenly spaced frame indices, first and last included, at most `count`.
+pub fn sample_frames(frames: usize, count: usize) -> Vec<usize> {
+    let count = count.clamp(1, frames);
+    if count == 1 {
+        return vec![0];
+    }
+    let mut out: Vec<usize> = (0..count).map(|j| ((j * (frames - 1)) as f64 / (count - 1) as f64).round() as usize).collect();
+    out.dedup();
+    out
+}
+
+/// Finds the rig. `progress` is called from the solving thread only.
+pub fn solve(seq: &Sequence, cfg: &SolverConfig, progress: &mut dyn FnMut(Progress)) -> Result<(Rig, SolveReport), RigError> {
+    validate(cfg)?;
+    let n = seq.vertices;
+    let t_count = seq.frame_count;
+    let k_req = cfg.bones.min(n);
+    let diag = seq.diagonal();
+    let samples = sample_frames(t_count, cfg.sample_frames);
+
+    // 1. Motion-aware clustering into at most K rigid parts.
+    let labels = init::cluster(seq, &samples, k_req, cfg.seed, progress);
+    let k = labels.iter().copied().max().map_or(1, |m| m as usize + 1);
+    let mut influences: Vec<Influences> = labels.iter().map(|&l| Influences::one_hot(l)).collect();
+    let mut world = transforms::fit_hard(seq, &labels, k);
+
+    let mut report = SolveReport { bones_requested: cfg.bones, ..Default::default() };
+    let mut err = transforms::total_error(seq, &influences, &world, k);
+    let mut e_rms = crate::metrics::e_rms_from_sum(err, n, t_count, diag);
+    report.e_rms_history.push(e_rms);
+    let mut best = (e_rms, influences.clone(), world.clone());
+    let mut stalls = 0;
+
+    for iteration in 0..cfg.iterations {
+        if err <= 0.0 {
+            break;
+        }
+        // 2a. Weights: per-vertex simplex least squares over candidate bones.
+        let vertex_err = weights::update(seq, &samples, &world, k, cfg, &mut influences);
+        // 2b. Bones nobody uses any more are moved to where the fit is worst.
+        let may_reseed = iteration + 3 < cfg.iterations;
+        let reseeded = if may_reseed { reseed_dead_bones(seq, &mut influences, &mut world, k, &vertex_err, diag) } else { 0 };
+        report.bones_reseeded += reseeded;
+        // 2c. Transforms: residual weighted Procrustes, bone by bone, each frame.
+        err = transforms::update(seq, &influences, &mut world, k);
+        let next = crate::metrics::e_rms_from_sum(err, n, t_count, diag);
+        report.e_rms_history.push(next);
+        report.iterations = iteration + 1;
+        progress(Progress::Iteration { iteration: iteration + 1, of: cfg.iterations, e_rms: next });
+        if next < best.0 {
+            best = (next, influences.clone(), world.clone());
+        }
+        let improvement = if e_rms > 0.0 { (e_rms - next) / e_rms } else { 0.0 };
+        e_rms = next;
+        if reseeded == 0 && improvement < cfg.tolerance {
+            stalls += 1;
+            if stalls >= cfg.patience {
+                break;
+            }
+        } else {
+            stalls = 0;
+        }
+    }
+    let (_, influences, world) = best;
+
+    // 3. Drop bones without weight, then describe each kept bone as a Gaussian.
+    let (influences, world, kept) = prune(influences, world, k, t_count);
+    report.bones_used = kept;
+    report.bones_pruned = k_req - kept.min(k_req);
+    let bones = fit_gaussians(seq.rest, &influences, kept, diag);
+    let root = root_track(seq);
+    Ok((Rig::from_world_tracks(bones, influences, root, &world), report))
+}
+
+fn validate(cfg: &SolverConfig) -> Result<(), RigError> {
+    if cfg.bones == 0 {
+        return Err(RigError::InvalidOption { name: "bones", reason: "must be at least 1".into() });
+    }
+    if cfg.bones > 65534 {
+        return Err(RigError::InvalidOption { name: "bones", reason: "at most 65534 (glTF joint indices are 16-bit)".into() });
+    }
+    if !(1..=MAX_INFLUENCES).contains(&cfg.max_influences) {
+        return Err(RigError::InvalidOption { name: "max_influences", reason: format!("must be 1..={MAX_INFLUENCES}") });
+    }
+    if !(cfg.tolerance >= 0.0) {
+        return Err(RigError::InvalidOption { name: "tolerance", reason: "must be >= 0".into() });
+    }
+    if cfg.candidates + MAX_INFLUENCES > qp::MAX_CANDIDATES {
+        return Err(RigError::InvalidOption { name: "candidates", reason: format!("at most {}", qp::MAX_CANDIDATES - MAX_INFLUENCES) });
+    }
+    if cfg.sample_frames == 0 {
+        return Err(RigError::InvalidOption { name: "sample_frames", reason: "must be at least 1".into() });
+    }
+    Ok(())
+}
+
+/// Re-seeds bones that lost all weight on the worst-fit region: the vertex with the largest
+/// residual and its rest-pose neighbourhood become the bone's, and its motion is fitted to
+/// them. Returns how many bones were re-seeded.
+fn reseed_dead_bones(seq: &Sequence, influences: &mut [Influences], world: &mut [Rigid], k: usize, vertex_err: &[f64], diag: f64) -> usize {
+    let n = seq.vertices;
+    let mut mass = vec![0.0; k];
+    for inf in influences.iter() {
+        for (b, w) in inf.iter() {
+            mass[b as usize] += w;
+        }
+    }
+    let dead: Vec<usize> = (0..k).filter(|&b| mass[b] < 1e-9).collect();
+    if dead.is_empty() {
+        return 0;
+    }
+    // A vertex only counts as badly fit when its RMS error is above 1e-5 of the diagonal.
+    let floor = (1e-5 * diag).powi(2) * seq.frame_count as f64;
+    let region = (n / (2 * k)).max(3).min(n);
+    let mut taken = vec![false; n];
+    let mut count = 0;
+    for b in dead {
+        let worst = (0..n).filter(|&i| !taken[i]).max_by(|&a, &c| vertex_err[a].partial_cmp(&vertex_err[c]).unwrap_or(std::cmp::Ordering::Equal).then(c.cmp(&a)));
+        let Some(worst) = worst else { break };
+        if vertex_err[worst] <= floor {
+            break;
+        }
+        let centre = seq.rest[worst];
+        let mut near: Vec<(f64, usize)> = (0..n).filter(|&i| !taken[i]).map(|i| ((seq.rest[i] - centre).length_squared(), i)).collect();
+        let m = region.min(near.len());
+        near.select_nth_unstable_by(m - 1, |a, c| a.0.partial_cmp(&c.0).unwrap_or(std::cmp::Ordering::Equal).then(a.1.cmp(&c.1)));
+        let members: Vec<usize> = near[..m].iter().map(|p| p.1).collect();
+        for &i in &members {
+            taken[i] = true;
+            influences[i] = Influences::one_hot(b as u32);
+        }
+        let fitted: Vec<Rigid> = (0..seq.frame_count)
+            .into_par_iter()
+            .map(|t| {
+                let mut sums = ProcrustesSums::default();
+                for &i in &members {
+                    sums.add(1.0, seq.rest[i], seq.pos(t, i));
+                }
+                sums.solve(&world[t * k + b].rot).unwrap_or(world[t * k + b])
+            })
+            .collect();
+        for (t, m) in fitted.into_iter().enumerate() {
+            world[t * k + b] = m;
+        }
+        count += 1;
+    }
+    count
+}
+
+/// Removes bones that carry no weight and renumbers the rest in their original order.
+fn prune(mut influences: Vec<Influences>, world: Vec<Rigid>, k: usize, frames: usize) -> (Vec<Influences>, Vec<Rigid>, usize) {
+    let mut used = vec![false; k];
+    for inf in &influences {
+        for (b, _) in inf.iter() {
+            used[b as usize] = true;
+        }
+    }
+    let mut remap = vec![u32::MAX; k];
+    let mut kept = 0;
+    for b in 0..k {
+        if used[b] {
+            remap[b] = kept as u32;
+            kept += 1;
+        }
+    }
+    for inf in influences.iter_mut() {
+        for slot in 0..MAX_INFLUENCES {
+            if inf.weights[slot] > 0.0 {
+                inf.bones[slot] = remap[inf.bones[slot] as usize];
+            } else {
+                inf.bones[slot] = 0;
+            }
+        }
+        *inf = crate::skinning::canonical_influences(inf);
+    }
+    let mut out = Vec::with_capacity(frames * kept);
+    for t in 0..frames {
+        for b in 0..k {
+            if used[b] {
+                out.push(world[t * k + b]);
+            }
+        }
+    }
+    (influences, out, kept)
+}
+
+/// Moment-matched Gaussian per bone from its weighted rest-pose vertices.
+pub fn fit_gaussians(rest: &[DVec3], influences: &[Influences], k: usize, diag: f64) -> Vec<GaussianBone> {
+    let mut per_bone: Vec<Vec<f64>> = vec![vec![0.0; rest.len()]; k];
+    for (i, inf) in influences.iter().enumerate() {
+        for (b, w) in inf.iter() {
+            per_bone[b as usize][i] = w;
+        }
+    }
+    let min_scale = (1e-3 * diag).max(1e-9);
+    per_bone
+        .iter()
+        .map(|w| {
+            GaussianBone::fit(rest, w, min_scale)
+                .unwrap_or(GaussianBone { center: DVec3::ZERO, scale: DVec3::splat(min_scale), rotation: glam::DQuat::IDENTITY })
+        })
+        .collect()
+}
+
+/// Root track: the best rigid motion of the whole mesh per frame, so bone tracks are local
+/// to the body's overall motion (what the paper's T_root carries).
+pub fn root_track(seq: &Sequence) -> Vec<Rigid> {
+    (0..seq.frame_count)
+        .into_par_iter()
+        .map(|t| {
+            let mut sums = ProcrustesSums::default();
+            for i in 0..seq.vertices {
+                sums.add(1.0, seq.rest[i], seq.pos(t, i));
+            }
+            sums.solve(&glam::DMat3::IDENTITY).unwrap_or_default()
+        })
+        .collect()
+}
+
+#[cfg(test)]
+mod tests;
