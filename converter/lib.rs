@@ -1,1 +1,12 @@
-pub fn x(){}
+//! The rigmo converter: readers → solver → writers, with a plain intermediate
+//! representation between them. The [`convert`] driver does no I/O of its own.
+
+pub mod driver;
+pub mod error;
+pub mod ir;
+pub mod readers;
+pub mod writers;
+
+pub use driver::{convert, ConvertOptions, Converted};
+pub use error::{exit_code, ConvertError};
+pub use ir::{AnimatedMesh, SourceInfo};

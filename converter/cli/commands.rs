@@ -1,0 +1,310 @@
+use rigmo_converter::readers::{self, ReadOptions};
+use rigmo_converter::writers::{self, cache, gltf::{GltfOptions, WeightEncoding}};
+use rigmo_converter::{convert, exit_code, AnimatedMesh, ConvertError, ConvertOptions, Converted};
+use clap::{Args, Parser, Subcommand, ValueEnum};
+use rigmo::{Progress, SolverConfig};
+use std::io::IsTerminal;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+const AFTER_HELP: &str = "\
+Exit codes:
+  0  success
+  1  internal error (a bug; please report it)
+  2  bad arguments
+  3  unreadable input (missing file, permission, I/O error)
+  4  invalid input (malformed header, bad counts, NaN positions, mismatched topology)
+  5  an output could not be written (nothing half-written is left behind)";
+
+/// rigmo turns vertex-cached mesh animation (PC2, MDD, OBJ folders, glTF morph animation)
+/// into a skinned mesh: K rigid bones with Gaussian extents, per-frame SE(3) tracks and
+/// top-4 skinning weights, written as a standard skinned glTF 2.0 asset.
+#[derive(Parser, Debug)]
+#[command(name = "rigmo", version, after_help = AFTER_HELP)]
+pub struct Cli {
+    #[command(subcommand)]
+    pub command: Command,
+}
+
+#[derive(Subcommand, Debug)]
+pub enum Command {
+    /// Convert one cache to a skinned asset.
+    ///
+    /// The rig is found by the per-sequence solver: motion-aware clustering into rigid
+    /// parts, then alternating closed-form weight (simplex least squares, at most
+    /// --max-influences per vertex) and transform (weighted Procrustes) steps. The RigMo
+    /// network initialisation is not part of this build.
+    #[command(after_help = AFTER_HELP)]
+    Convert(ConvertArgs),
+    /// Print what a reader sees in a cache: vertices, frames, fps, bounding box, topology.
+    #[command(after_help = AFTER_HELP)]
+    Inspect(InspectArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct InputArgs {
+    /// Input: a folder of per-frame .obj files, a .pc2 or .mdd cache (topology from --mesh
+    /// or mesh.obj beside it), or a .gltf/.glb with morph-target animation.
+    pub input: PathBuf,
+    /// Topology (OBJ) for PC2/MDD caches. Default: mesh.obj next to the cache.
+    #[arg(long, value_name = "REST.obj")]
+    pub mesh: Option<PathBuf>,
+    /// Frame rate of the cache. Default: the file's own (MDD times), else 30.
+    #[arg(long, value_name = "F")]
+    pub fps: Option<f64>,
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum)]
+pub enum WeightsArg {
+    U8,
+    U16,
+}
+
+#[derive(Args, Debug)]
+pub struct ConvertArgs {
+    #[command(flatten)]
+    pub input: InputArgs,
+    /// Output file(s); the format follows the extension: .glb, .gltf (+ .bin beside it),
+    /// .pc2 (the skinned reconstruction as a point cache), or a path without extension for
+    /// an OBJ folder of the reconstruction. May be repeated.
+    #[arg(short, long = "output", value_name = "OUTPUT", required = true)]
+    pub outputs: Vec<PathBuf>,
+    /// Bones requested (K). Fewer are used only when more cannot lower the error.
+    #[arg(long, default_value_t = 32)]
+    pub bones: usize,
+    /// Influences per vertex (1-4).
+    #[arg(long, default_value_t = 4)]
+    pub max_influences: usize,
+    /// Maximum solver iterations.
+    #[arg(long, default_value_t = 30)]
+    pub iterations: usize,
+    /// Stop when E_RMS improves by less than this fraction for --patience iterations.
+    #[arg(long, default_value_t = 1e-3)]
+    pub tolerance: f64,
+    #[arg(long, default_value_t = 3)]
+    pub patience: usize,
+    /// Seed for the cluster-splitting choice; the same seed gives the same bytes.
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Worker threads (default: all cores). Output does not depend on it.
+    #[arg(long)]
+    pub threads: Option<usize>,
+    /// Skin weight encoding in glTF (normalised integers).
+    #[arg(long, value_enum, default_value_t = WeightsArg::U16)]
+    pub weights: WeightsArg,
+    /// Write a JSON report of the conversion (input, options, bones, error, sizes, timings).
+    #[arg(long, value_name = "REPORT.json")]
+    pub report: Option<PathBuf>,
+    /// No progress output.
+    #[arg(short, long)]
+    pub quiet: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct InspectArgs {
+    #[command(flatten)]
+    pub input: InputArgs,
+}
+
+pub fn run(cli: Cli) -> Result<i32, ConvertError> {
+    match cli.command {
+        Command::Convert(args) => run_convert(args),
+        Command::Inspect(args) => run_inspect(args),
+    }
+}
+
+fn read(args: &InputArgs) -> Result<AnimatedMesh, ConvertError> {
+    if let Some(f) = args.fps {
+        if !(f.is_finite() && f > 0.0) {
+            return Err(ConvertError::Rig { path: args.input.clone(), source: rigmo::RigError::InvalidOption { name: "fps", reason: "must be a positive number".into() } });
+        }
+    }
+    readers::read_input(&args.input, &ReadOptions { mesh: args.mesh.clone(), fps: args.fps })
+}
+
+fn run_inspect(args: InspectArgs) -> Result<i32, ConvertError> {
+    let mesh = read(&args.input)?;
+    let (lo, hi) = rigmo::metrics::bbox(&mesh.rest().iter().map(rigmo_converter::driver::to_dvec).collect::<Vec<_>>());
+    let graph_nodes = {
+        let rest: Vec<glam::DVec3> = mesh.rest().iter().map(rigmo_converter::driver::to_dvec).collect();
+        rigmo::geodesic::SurfaceGraph::new(&rest, &mesh.triangles, 1e-7 * (hi - lo).length()).node_count()
+    };
+    let degenerate = mesh.triangles.iter().filter(|t| t[0] == t[1] || t[1] == t[2] || t[0] == t[2]).count();
+    let mut used = vec![false; mesh.vertices];
+    for t in &mesh.triangles {
+        for &v in t {
+            used[v as usize] = true;
+        }
+    }
+    let info = serde_json::json!({
+        "path": mesh.source.path,
+        "format": mesh.source.format,
+        "name": mesh.source.name,
+        "vertices": mesh.vertices,
+        "triangles": mesh.triangles.len(),
+        "frames": mesh.frame_count(),
+        "fps": mesh.fps,
+        "duration_s": (mesh.frame_count().saturating_sub(1)) as f64 / mesh.fps,
+        "bbox_first_frame": {"min": [lo.x, lo.y, lo.z], "max": [hi.x, hi.y, hi.z], "diagonal": (hi - lo).length()},
+        "topology": {
+            "welded_vertices": graph_nodes,
+            "unreferenced_vertices": used.iter().filter(|u| !**u).count(),
+            "degenerate_triangles": degenerate,
+        },
+        "files": mesh.source.files,
+        "warnings": mesh.source.warnings,
+    });
+    println!("{}", serde_json::to_string_pretty(&info).unwrap());
+    Ok(exit_code::OK)
+}
+
+#[derive(Clone, Copy, PartialEq, Debug)]
+enum OutputKind {
+    Glb,
+    Gltf,
+    Pc2,
+    ObjFolder,
+}
+
+fn output_kind(path: &Path) -> Result<OutputKind, ConvertError> {
+    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase());
+    match ext.as_deref() {
+        Some("glb") => Ok(OutputKind::Glb),
+        Some("gltf") => Ok(OutputKind::Gltf),
+        Some("pc2") => Ok(OutputKind::Pc2),
+        None => Ok(OutputKind::ObjFolder),
+        Some("usda" | "usdc" | "usdz" | "usd") => Err(bad_arg(path, "USD output is not built yet; write .glb or .gltf")),
+        Some(other) => Err(bad_arg(path, &format!("unknown output extension '.{other}': use .glb, .gltf, .pc2 or a folder path"))),
+    }
+}
+
+fn bad_arg(path: &Path, reason: &str) -> ConvertError {
+    ConvertError::Rig { path: path.to_path_buf(), source: rigmo::RigError::InvalidOption { name: "output", reason: reason.to_string() } }
+}
+
+fn run_convert(args: ConvertArgs) -> Result<i32, ConvertError> {
+    let kinds: Vec<OutputKind> = args.outputs.iter().map(|p| output_kind(p)).collect::<Result<_, _>>()?;
+    for out in &args.outputs {
+        if out.canonicalize().ok().is_some_and(|o| args.input.input.canonicalize().ok().is_some_and(|i| i == o)) {
+            return Err(bad_arg(out, "output would overwrite the input"));
+        }
+    }
+    if let Some(n) = args.threads {
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global();
+    }
+    let t0 = Instant::now();
+    let mesh = read(&args.input)?;
+    let seconds_read = t0.elapsed().as_secs_f64();
+    let opts = ConvertOptions {
+        solver: SolverConfig {
+            bones: args.bones,
+            max_influences: args.max_influences,
+            iterations: args.iterations,
+            tolerance: args.tolerance,
+            patience: args.patience,
+            seed: args.seed,
+            ..SolverConfig::default()
+        },
+        ..ConvertOptions::default()
+    };
+    let show = !args.quiet && std::io::stderr().is_terminal();
+    let verbose = !args.quiet;
+    if verbose {
+        eprintln!("rigmo: {} ({}): {} vertices, {} frames at {} fps", mesh.source.path.display(), mesh.source.format, mesh.vertices, mesh.frame_count(), mesh.fps);
+        for w in &mesh.source.warnings {
+            eprintln!("rigmo: warning: {w}");
+        }
+    }
+    let mut progress = |p: Progress| {
+        if !show {
+            return;
+        }
+        match p {
+            Progress::Clustering { clusters, target } => eprint!("\rrigmo: clustering {clusters}/{target} parts      "),
+            Progress::Iteration { iteration, of, e_rms } => eprint!("\rrigmo: solving {iteration}/{of}  E_RMS {e_rms:.4}      "),
+        }
+    };
+    let converted = convert(&mesh, &opts, &mut progress)?;
+    if show {
+        eprintln!();
+    }
+    let t1 = Instant::now();
+    let gltf_opts = GltfOptions {
+        weights: match args.weights {
+            WeightsArg::U8 => WeightEncoding::U8,
+            WeightsArg::U16 => WeightEncoding::U16,
+        },
+        generator: format!("rigmo {}", env!("CARGO_PKG_VERSION")),
+    };
+    let mut written = Vec::new();
+    for (path, kind) in args.outputs.iter().zip(&kinds) {
+        let size = write_output(path, *kind, &mesh, &converted, &gltf_opts)?;
+        written.push(serde_json::json!({"path": path, "bytes": size}));
+    }
+    let seconds_write = t1.elapsed().as_secs_f64();
+    let m = &converted.metrics;
+    println!(
+        "{}: {} bones ({} requested), E_RMS {:.4}, max {:.3}, {} iterations, {:.2} s",
+        mesh.source.path.display(),
+        converted.solve.bones_used,
+        converted.solve.bones_requested,
+        m.e_rms,
+        m.max_error,
+        converted.solve.iterations,
+        converted.seconds_solve
+    );
+    if let Some(report) = &args.report {
+        let raw_bytes = mesh.frames.len() * 12;
+        let value = serde_json::json!({
+            "tool": {"name": "rigmo", "version": env!("CARGO_PKG_VERSION")},
+            "input": {"path": mesh.source.path, "format": mesh.source.format, "vertices": mesh.vertices, "frames": mesh.frame_count(), "fps": mesh.fps, "files": mesh.source.files},
+            "options": opts,
+            "bones": {"requested": converted.solve.bones_requested, "used": converted.solve.bones_used, "pruned": converted.solve.bones_pruned, "reseeded": converted.solve.bones_reseeded},
+            "influences": {"max": converted.rig.max_influences_used()},
+            "solver": {"iterations": converted.solve.iterations, "e_rms_history": converted.solve.e_rms_history},
+            "metrics": m,
+            "sizes": {"raw_cache_bytes": raw_bytes, "outputs": written},
+            "seconds": {"read": seconds_read, "solve": converted.seconds_solve, "metrics": converted.seconds_metrics, "write": seconds_write},
+            "warnings": mesh.source.warnings,
+        });
+        let mut text = serde_json::to_vec_pretty(&value).unwrap();
+        text.push(b'\n');
+        writers::write_atomic(report, &text)?;
+    }
+    Ok(exit_code::OK)
+}
+
+fn write_output(path: &Path, kind: OutputKind, mesh: &AnimatedMesh, c: &Converted, opts: &GltfOptions) -> Result<usize, ConvertError> {
+    match kind {
+        OutputKind::Glb => {
+            let bytes = writers::gltf::write_glb(mesh, &c.rest, &c.rig, opts);
+            writers::write_atomic(path, &bytes)?;
+            Ok(bytes.len())
+        }
+        OutputKind::Gltf => {
+            let bin_path = path.with_extension("bin");
+            let bin_name = bin_path.file_name().unwrap().to_string_lossy().to_string();
+            let (json, bin) = writers::gltf::write_gltf_separate(mesh, &c.rest, &c.rig, opts, &bin_name);
+            writers::write_atomic(&bin_path, &bin)?;
+            writers::write_atomic(path, &json)?;
+            Ok(json.len() + bin.len())
+        }
+        OutputKind::Pc2 => {
+            let bytes = cache::pc2_bytes(mesh.vertices, cache::reconstruct(&c.rest, &c.rig));
+            writers::write_atomic(path, &bytes)?;
+            Ok(bytes.len())
+        }
+        OutputKind::ObjFolder => {
+            std::fs::create_dir_all(path).map_err(|e| ConvertError::Write { path: path.to_path_buf(), message: e.to_string() })?;
+            let frames = cache::reconstruct(&c.rest, &c.rig);
+            let mut total = 0;
+            let digits = (mesh.frame_count().max(1) as f64).log10().floor() as usize + 1;
+            for t in 0..mesh.frame_count() {
+                let text = cache::obj_text(&frames[t * mesh.vertices..(t + 1) * mesh.vertices], &mesh.triangles);
+                writers::write_atomic(&path.join(format!("frame_{t:0digits$}.obj")), text.as_bytes())?;
+                total += text.len();
+            }
+            Ok(total)
+        }
+    }
+}

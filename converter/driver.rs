@@ -1,0 +1,74 @@
+//! The top-down `convert` driver: an [`AnimatedMesh`] in, a rig plus its measured error
+//! out. It does no I/O, so tests and fuzzers can call it directly.
+
+use crate::ir::AnimatedMesh;
+use crate::ConvertError;
+use glam::DVec3;
+use rigmo::metrics::{chamfer_frame, chamfer_normalisation, ErrorAccumulator, Metrics};
+use rigmo::{Progress, Rig, SolveReport, SolverConfig};
+use std::time::Instant;
+
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct ConvertOptions {
+    pub solver: SolverConfig,
+    /// Frames the Chamfer distances are averaged over (evenly spaced); 0 = every frame.
+    pub chamfer_frames: usize,
+}
+
+impl Default for ConvertOptions {
+    fn default() -> Self {
+        ConvertOptions { solver: SolverConfig::default(), chamfer_frames: 20 }
+    }
+}
+
+pub struct Converted {
+    /// [N] rest positions in f64, the bind pose writers use.
+    pub rest: Vec<DVec3>,
+    pub rig: Rig,
+    pub solve: SolveReport,
+    /// Error of the rig against the input (before any output quantisation).
+    pub metrics: Metrics,
+    pub seconds_solve: f64,
+    pub seconds_metrics: f64,
+}
+
+pub fn to_dvec(p: &[f32; 3]) -> DVec3 {
+    DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)
+}
+
+pub fn convert(mesh: &AnimatedMesh, opts: &ConvertOptions, progress: &mut dyn FnMut(Progress)) -> Result<Converted, ConvertError> {
+    mesh.validate()?;
+    let rig_err = |source| ConvertError::Rig { path: mesh.source.path.clone(), source };
+    let rest: Vec<DVec3> = mesh.rest().iter().map(to_dvec).collect();
+    let seq = rigmo::Sequence::new(&rest, &mesh.frames).map_err(rig_err)?;
+    let started = Instant::now();
+    let (rig, solve) = rigmo::solve(&seq, &opts.solver, progress).map_err(rig_err)?;
+    let seconds_solve = started.elapsed().as_secs_f64();
+    let started = Instant::now();
+    let metrics = measure(mesh, &rest, &rig, opts.chamfer_frames);
+    Ok(Converted { rest, rig, solve, metrics, seconds_solve, seconds_metrics: started.elapsed().as_secs_f64() })
+}
+
+/// E_RMS and max error over every frame; Chamfer over `chamfer_frames` evenly spaced ones.
+pub fn measure(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, chamfer_frames: usize) -> Metrics {
+    let t_count = mesh.frame_count();
+    let mut acc = ErrorAccumulator::new(rest);
+    let (centre, inv) = chamfer_normalisation(rest);
+    let chamfer_at: Vec<usize> = if chamfer_frames == 0 { (0..t_count).collect() } else { rigmo::solver::sample_frames(t_count, chamfer_frames) };
+    let (mut l1, mut l2) = (0.0, 0.0);
+    for t in 0..t_count {
+        let truth: Vec<DVec3> = mesh.frame(t).iter().map(to_dvec).collect();
+        let recon = rig.deform(rest, t);
+        acc.add_frame(&truth, &recon);
+        if chamfer_at.binary_search(&t).is_ok() {
+            let a: Vec<DVec3> = truth.iter().map(|p| (*p - centre) * inv).collect();
+            let b: Vec<DVec3> = recon.iter().map(|p| (*p - centre) * inv).collect();
+            let (x, y) = chamfer_frame(&a, &b);
+            l1 += x;
+            l2 += y;
+        }
+    }
+    let c = chamfer_at.len().max(1) as f64;
+    Metrics { e_rms: acc.e_rms(), max_error: acc.max_error(), chamfer_l1: l1 / c, chamfer_l2: l2 / c }
+}

@@ -1,0 +1,248 @@
+//! glTF 2.0 morph-target animation (`.gltf`/`.glb`, through the `gltf` crate): the first
+//! animation that drives morph weights is sampled at the sequence fps over its clip, the
+//! targets are added to the base positions of all primitives of that mesh (concatenated in
+//! primitive order), and the node's world transform (animated where channels drive it) is
+//! applied.
+
+use crate::ir::{AnimatedMesh, SourceInfo};
+use crate::ConvertError;
+use gltf::animation::{Interpolation, Property};
+use glam::{Mat4, Quat, Vec3};
+use std::path::Path;
+
+struct Sampler {
+    times: Vec<f32>,
+    values: Vec<f32>,
+    width: usize,
+    interpolation: Interpolation,
+}
+
+impl Sampler {
+    /// Value at time `t`, clamped outside the keys. Rotations are slerped by the caller's
+    /// `is_rotation` flag (LINEAR) and normalised.
+    fn eval(&self, t: f32, is_rotation: bool) -> Vec<f32> {
+        let w = self.width;
+        let n = self.times.len();
+        let cubic = self.interpolation == Interpolation::CubicSpline;
+        let value = |k: usize| -> &[f32] {
+            if cubic {
+                &self.values[(3 * k + 1) * w..(3 * k + 2) * w]
+            } else {
+                &self.values[k * w..(k + 1) * w]
+            }
+        };
+        if n == 1 || t <= self.times[0] {
+            return value(0).to_vec();
+        }
+        if t >= self.times[n - 1] {
+            return value(n - 1).to_vec();
+        }
+        let k = self.times.partition_point(|&x| x <= t).saturating_sub(1).min(n - 2);
+        let (t0, t1) = (self.times[k], self.times[k + 1]);
+        let dt = t1 - t0;
+        let u = if dt > 0.0 { (t - t0) / dt } else { 0.0 };
+        let mut out = match self.interpolation {
+            Interpolation::Step => value(k).to_vec(),
+            Interpolation::Linear => {
+                if is_rotation && w == 4 {
+                    let a = Quat::from_slice(value(k));
+                    let b = Quat::from_slice(value(k + 1));
+                    a.slerp(b, u).to_array().to_vec()
+                } else {
+                    value(k).iter().zip(value(k + 1)).map(|(a, b)| a + (b - a) * u).collect()
+                }
+            }
+            Interpolation::CubicSpline => {
+                let (u2, u3) = (u * u, u * u * u);
+                let h00 = 2.0 * u3 - 3.0 * u2 + 1.0;
+                let h10 = u3 - 2.0 * u2 + u;
+                let h01 = -2.0 * u3 + 3.0 * u2;
+                let h11 = u3 - u2;
+                let p0 = value(k);
+                let p1 = value(k + 1);
+                let out_tangent = &self.values[(3 * k + 2) * w..(3 * k + 3) * w];
+                let in_tangent = &self.values[(3 * (k + 1)) * w..(3 * (k + 1) + 1) * w];
+                (0..w).map(|c| h00 * p0[c] + h10 * dt * out_tangent[c] + h01 * p1[c] + h11 * dt * in_tangent[c]).collect()
+            }
+        };
+        if is_rotation && w == 4 {
+            let len = out.iter().map(|v| v * v).sum::<f32>().sqrt();
+            if len > 0.0 {
+                out.iter_mut().for_each(|v| *v /= len);
+            }
+        }
+        out
+    }
+}
+
+pub fn read_gltf_morph(path: &Path, fps: Option<f64>) -> Result<AnimatedMesh, ConvertError> {
+    let bad = |m: String| ConvertError::invalid(path, m);
+    let gltf = gltf::Gltf::open(path).map_err(|e| match e {
+        gltf::Error::Io(io) => ConvertError::io(path, io),
+        other => bad(format!("not a readable glTF file: {other}")),
+    })?;
+    let base_dir = path.parent().unwrap_or(Path::new("."));
+    let buffers = gltf::import_buffers(&gltf.document, Some(base_dir), gltf.blob.clone()).map_err(|e| bad(format!("cannot load buffers: {e}")))?;
+    let doc = &gltf.document;
+    let get = |b: gltf::Buffer| buffers.get(b.index()).map(|d| &d.0[..]);
+
+    // The first animation with a morph-weights channel, and the node it drives.
+    let (anim, node_index) = doc
+        .animations()
+        .find_map(|a| a.channels().find(|c| c.target().property() == Property::MorphTargetWeights).map(|c| (a.clone(), c.target().node().index())))
+        .ok_or_else(|| bad("no animation drives morph target weights (rigmo reads morph-target animation from glTF)".into()))?;
+    let node = doc.nodes().nth(node_index).ok_or_else(|| bad("animation targets a missing node".into()))?;
+    let mesh = node.mesh().ok_or_else(|| bad(format!("node {node_index} has morph weights animated but no mesh")))?;
+
+    let mut samplers: Vec<(usize, Property, Sampler)> = Vec::new();
+    let (mut start, mut end) = (f32::INFINITY, f32::NEG_INFINITY);
+    for ch in anim.channels() {
+        let reader = ch.reader(get);
+        let times: Vec<f32> = reader.read_inputs().ok_or_else(|| bad("animation sampler without input times".into()))?.collect();
+        let values: Vec<f32> = match reader.read_outputs().ok_or_else(|| bad("animation sampler without outputs".into()))? {
+            gltf::animation::util::ReadOutputs::Translations(it) => it.flatten().collect(),
+            gltf::animation::util::ReadOutputs::Scales(it) => it.flatten().collect(),
+            gltf::animation::util::ReadOutputs::Rotations(r) => r.into_f32().flatten().collect(),
+            gltf::animation::util::ReadOutputs::MorphTargetWeights(w) => w.into_f32().collect(),
+        };
+        if times.is_empty() || times.windows(2).any(|w| !(w[1] > w[0])) || !times.iter().all(|t| t.is_finite()) {
+            return Err(bad(format!("animation channel on node {} has empty or non-increasing key times", ch.target().node().index())));
+        }
+        let keys = times.len() * if ch.sampler().interpolation() == Interpolation::CubicSpline { 3 } else { 1 };
+        if values.is_empty() || values.len() % keys != 0 {
+            return Err(bad(format!("animation channel on node {} has {} output values for {} keys", ch.target().node().index(), values.len(), times.len())));
+        }
+        start = start.min(times[0]);
+        end = end.max(times[times.len() - 1]);
+        let width = values.len() / keys;
+        samplers.push((ch.target().node().index(), ch.target().property(), Sampler { times, values, width, interpolation: ch.sampler().interpolation() }));
+    }
+    let fps = fps.unwrap_or(super::DEFAULT_FPS);
+    let frame_count = (((end - start) as f64) * fps + 1e-6).floor() as usize + 1;
+    if frame_count > 1_000_000 {
+        return Err(bad(format!("clip of {:.1} s at {fps} fps is too long", end - start)));
+    }
+
+    // Base positions, targets and triangles of every primitive.
+    let mut base: Vec<[f32; 3]> = Vec::new();
+    let mut targets: Vec<Vec<[f32; 3]>> = Vec::new();
+    let mut triangles = Vec::new();
+    let target_count = mesh.primitives().map(|p| p.morph_targets().len()).max().unwrap_or(0);
+    targets.resize(target_count, Vec::new());
+    for prim in mesh.primitives() {
+        let reader = prim.reader(get);
+        let offset = base.len() as u32;
+        let pos: Vec<[f32; 3]> = reader.read_positions().ok_or_else(|| bad(format!("mesh '{}' primitive {} has no POSITION", mesh.name().unwrap_or(""), prim.index())))?.collect();
+        let n = pos.len();
+        let idx: Vec<u32> = match reader.read_indices() {
+            Some(i) => i.into_u32().collect(),
+            None => (0..n as u32).collect(),
+        };
+        if let Some(&b) = idx.iter().find(|&&i| i as usize >= n) {
+            return Err(bad(format!("primitive {} index {b} is out of range (it has {n} vertices)", prim.index())));
+        }
+        match prim.mode() {
+            gltf::mesh::Mode::Triangles => triangles.extend(idx.chunks_exact(3).map(|t| [t[0] + offset, t[1] + offset, t[2] + offset])),
+            gltf::mesh::Mode::TriangleStrip => triangles.extend(idx.windows(3).enumerate().map(|(j, t)| if j % 2 == 0 { [t[0] + offset, t[1] + offset, t[2] + offset] } else { [t[1] + offset, t[0] + offset, t[2] + offset] })),
+            gltf::mesh::Mode::TriangleFan => triangles.extend((1..idx.len().saturating_sub(1)).map(|j| [idx[0] + offset, idx[j] + offset, idx[j + 1] + offset])),
+            _ => {}
+        }
+        let mut prim_targets = reader.read_morph_targets();
+        for (j, tgt) in targets.iter_mut().enumerate() {
+            let d: Vec<[f32; 3]> = match prim_targets.next() {
+                Some((Some(p), _, _)) => p.collect(),
+                _ => vec![[0.0; 3]; n],
+            };
+            if d.len() != n {
+                return Err(bad(format!("primitive {} morph target {j} has {} positions, expected {n}", prim.index(), d.len())));
+            }
+            tgt.extend(d);
+        }
+        base.extend(pos);
+    }
+    let n = base.len();
+    let default_weights: Vec<f32> = node.weights().or(mesh.weights()).map(|w| w.to_vec()).unwrap_or_else(|| vec![0.0; target_count]);
+
+    // Parent chain, root first, for the world transform.
+    let mut parent = vec![None; doc.nodes().len()];
+    for p in doc.nodes() {
+        for c in p.children() {
+            parent[c.index()] = Some(p.index());
+        }
+    }
+    let mut chain = vec![node_index];
+    while let Some(p) = parent[*chain.last().unwrap()] {
+        chain.push(p);
+    }
+    chain.reverse();
+
+    let mut frames = Vec::with_capacity(n * frame_count);
+    for f in 0..frame_count {
+        let t = (start as f64 + f as f64 / fps) as f32;
+        let mut weights = default_weights.clone();
+        let mut world = Mat4::IDENTITY;
+        for &ni in &chain {
+            let nd = doc.nodes().nth(ni).unwrap();
+            let (mut tr, mut rot, mut sc) = nd.transform().decomposed();
+            let mut matrix = None;
+            if let gltf::scene::Transform::Matrix { matrix: m } = nd.transform() {
+                matrix = Some(Mat4::from_cols_array_2d(&m));
+            }
+            for (target, prop, s) in &samplers {
+                if *target != ni {
+                    continue;
+                }
+                match prop {
+                    Property::Translation => tr.copy_from_slice(&s.eval(t, false)[..3]),
+                    Property::Rotation => rot.copy_from_slice(&s.eval(t, true)[..4]),
+                    Property::Scale => sc.copy_from_slice(&s.eval(t, false)[..3]),
+                    Property::MorphTargetWeights if ni == node_index => {
+                        let v = s.eval(t, false);
+                        for (w, x) in weights.iter_mut().zip(v) {
+                            *w = x;
+                        }
+                    }
+                    _ => {}
+                }
+            }
+            let local = if samplers.iter().any(|(tg, p, _)| *tg == ni && *p != Property::MorphTargetWeights) || matrix.is_none() {
+                Mat4::from_scale_rotation_translation(Vec3::from(sc), Quat::from_array(rot), Vec3::from(tr))
+            } else {
+                matrix.unwrap()
+            };
+            world *= local;
+        }
+        for i in 0..n {
+            let mut p = Vec3::from(base[i]);
+            for (j, tgt) in targets.iter().enumerate() {
+                let w = weights.get(j).copied().unwrap_or(0.0);
+                if w != 0.0 {
+                    p += w * Vec3::from(tgt[i]);
+                }
+            }
+            frames.push(world.transform_point3(p).to_array());
+        }
+    }
+    let mut files = vec![path.to_path_buf()];
+    for b in doc.buffers() {
+        if let gltf::buffer::Source::Uri(uri) = b.source() {
+            if !uri.starts_with("data:") {
+                files.push(base_dir.join(uri));
+            }
+        }
+    }
+    Ok(AnimatedMesh {
+        frames,
+        triangles,
+        vertices: n,
+        fps,
+        source: SourceInfo {
+            path: path.to_path_buf(),
+            format: "gltf".into(),
+            name: mesh.name().map(String::from).or(node.name().map(String::from)),
+            up_axis: Some("Y".into()),
+            files,
+            warnings: Vec::new(),
+        },
+    })
+}

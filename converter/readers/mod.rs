@@ -1,0 +1,136 @@
+//! Readers: one file per input kind, each producing an [`AnimatedMesh`]. Readers never call
+//! writers. [`read_input`] picks the reader from the path (folder, extension, magic bytes).
+
+pub mod bytes;
+pub mod gltf_morph;
+pub mod mdd;
+pub mod obj;
+pub mod objseq;
+pub mod pc2;
+
+use crate::ir::{AnimatedMesh, SourceInfo};
+use crate::ConvertError;
+use std::path::{Path, PathBuf};
+
+/// Frame rate assumed when neither the file nor the user gives one.
+pub const DEFAULT_FPS: f64 = 30.0;
+
+#[derive(Clone, Debug, Default)]
+pub struct ReadOptions {
+    /// Topology for PC2/MDD (default: `mesh.obj` beside the cache).
+    pub mesh: Option<PathBuf>,
+    /// Overrides the file's frame rate (and sets it where the format has none).
+    pub fps: Option<f64>,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
+pub enum InputKind {
+    ObjFolder,
+    Pc2,
+    Mdd,
+    Gltf,
+    Alembic,
+}
+
+/// Decides the reader: a folder of OBJs, else by magic bytes, else by extension.
+pub fn detect(path: &Path) -> Result<InputKind, ConvertError> {
+    let meta = std::fs::metadata(path).map_err(|e| ConvertError::io(path, e))?;
+    if meta.is_dir() {
+        return Ok(InputKind::ObjFolder);
+    }
+    let mut head = [0u8; 16];
+    let got = {
+        use std::io::Read;
+        let mut f = std::fs::File::open(path).map_err(|e| ConvertError::io(path, e))?;
+        f.read(&mut head).map_err(|e| ConvertError::io(path, e))?
+    };
+    let head = &head[..got];
+    if head.starts_with(pc2::MAGIC) {
+        return Ok(InputKind::Pc2);
+    }
+    if head.starts_with(b"glTF") {
+        return Ok(InputKind::Gltf);
+    }
+    if head.starts_with(b"Ogawa") {
+        return Ok(InputKind::Alembic);
+    }
+    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    match ext.as_str() {
+        "pc2" => Ok(InputKind::Pc2),
+        "mdd" => Ok(InputKind::Mdd),
+        "gltf" | "glb" => Ok(InputKind::Gltf),
+        "abc" => Ok(InputKind::Alembic),
+        _ => Err(ConvertError::Unsupported {
+            path: path.to_path_buf(),
+            message: "unknown input kind: expected a folder of .obj frames, .pc2, .mdd, .gltf/.glb or .abc".into(),
+        }),
+    }
+}
+
+/// Reads any supported input.
+pub fn read_input(path: &Path, opts: &ReadOptions) -> Result<AnimatedMesh, ConvertError> {
+    let mesh = match detect(path)? {
+        InputKind::ObjFolder => objseq::read_obj_folder(path, opts.fps.unwrap_or(DEFAULT_FPS))?,
+        InputKind::Pc2 => read_pc2_with_mesh(path, opts)?,
+        InputKind::Mdd => read_mdd_with_mesh(path, opts)?,
+        InputKind::Gltf => gltf_morph::read_gltf_morph(path, opts.fps)?,
+        InputKind::Alembic => {
+            return Err(ConvertError::Unsupported {
+                path: path.to_path_buf(),
+                message: "the Alembic reader is not built yet; convert the cache to PC2 or an OBJ folder".into(),
+            })
+        }
+    };
+    mesh.validate()?;
+    Ok(mesh)
+}
+
+/// The topology file for a cache: `--mesh`, else `mesh.obj` beside it.
+pub fn topology_path(cache: &Path, opts: &ReadOptions) -> PathBuf {
+    opts.mesh.clone().unwrap_or_else(|| cache.with_file_name("mesh.obj"))
+}
+
+fn read_topology(cache: &Path, opts: &ReadOptions, points: usize) -> Result<(PathBuf, obj::ObjMesh), ConvertError> {
+    let mesh_path = topology_path(cache, opts);
+    if !mesh_path.exists() {
+        return Err(ConvertError::invalid(cache, format!("needs its topology: no {} (give --mesh FILE.obj)", mesh_path.display())));
+    }
+    let mesh = obj::read_obj(&mesh_path)?;
+    if mesh.positions.len() != points {
+        return Err(ConvertError::invalid(cache, format!("holds {points} points, but its mesh {} has {} vertices", mesh_path.display(), mesh.positions.len())));
+    }
+    Ok((mesh_path, mesh))
+}
+
+fn read_pc2_with_mesh(path: &Path, opts: &ReadOptions) -> Result<AnimatedMesh, ConvertError> {
+    let bytes = std::fs::read(path).map_err(|e| ConvertError::io(path, e))?;
+    let cache = pc2::parse_pc2(&bytes, path)?;
+    let (mesh_path, mesh) = read_topology(path, opts, cache.points)?;
+    // PC2 stores samples per frame, not a rate in seconds; the real fps must come from the
+    // user (or the default).
+    Ok(AnimatedMesh {
+        frames: cache.frames,
+        triangles: mesh.triangles,
+        vertices: cache.points,
+        fps: opts.fps.unwrap_or(DEFAULT_FPS),
+        source: SourceInfo { path: path.to_path_buf(), format: "pc2".into(), files: vec![path.to_path_buf(), mesh_path], ..Default::default() },
+    })
+}
+
+fn read_mdd_with_mesh(path: &Path, opts: &ReadOptions) -> Result<AnimatedMesh, ConvertError> {
+    let bytes = std::fs::read(path).map_err(|e| ConvertError::io(path, e))?;
+    let cache = mdd::parse_mdd(&bytes, path)?;
+    let (mesh_path, mesh) = read_topology(path, opts, cache.points)?;
+    let mut warnings = Vec::new();
+    if cache.extra_rest_block.is_some() {
+        warnings.push("file holds one more frame block than its header counts (Blender's MDD layout); the leading rest-pose block was skipped".into());
+    }
+    let fps = opts.fps.or_else(|| mdd::fps_from_times(&cache.times)).unwrap_or(DEFAULT_FPS);
+    Ok(AnimatedMesh {
+        frames: cache.frames,
+        triangles: mesh.triangles,
+        vertices: cache.points,
+        fps,
+        source: SourceInfo { path: path.to_path_buf(), format: "mdd".into(), files: vec![path.to_path_buf(), mesh_path], warnings, ..Default::default() },
+    })
+}

@@ -1,0 +1,324 @@
+//! Skinned glTF 2.0: one mesh (rest pose, normals, JOINTS_0/WEIGHTS_0), one skin (a root
+//! joint plus K bone joints, inverse bind matrices), one animation (translation + rotation
+//! per joint, keyed at t_i = i/fps). Gaussian bone parameters ride in the joints' `extras`
+//! (`extras.rigmo.gaussian`) so a later run can read the rig back.
+//!
+//! JSON is built with serde_json (sorted keys, shortest round-trip floats) so identical
+//! input gives identical bytes; the `gltf` crate reads the result back in the tests.
+
+use crate::ir::AnimatedMesh;
+use glam::{DQuat, DVec3};
+use rigmo::{Rig, Rigid};
+use serde_json::{json, Value};
+
+const ARRAY_BUFFER: u32 = 34962;
+const ELEMENT_ARRAY_BUFFER: u32 = 34963;
+const FLOAT: u32 = 5126;
+const UNSIGNED_BYTE: u32 = 5121;
+const UNSIGNED_SHORT: u32 = 5123;
+const UNSIGNED_INT: u32 = 5125;
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Default)]
+pub enum WeightEncoding {
+    /// Normalised UNSIGNED_SHORT (default: quantisation error below 1e-5 per weight).
+    #[default]
+    U16,
+    /// Normalised UNSIGNED_BYTE (smaller, 1/255 steps).
+    U8,
+}
+
+#[derive(Clone, Debug, Default)]
+pub struct GltfOptions {
+    pub weights: WeightEncoding,
+    pub generator: String,
+}
+
+#[derive(Default)]
+struct Builder {
+    bin: Vec<u8>,
+    views: Vec<Value>,
+    accessors: Vec<Value>,
+}
+
+impl Builder {
+    fn view(&mut self, bytes: &[u8], target: Option<u32>) -> usize {
+        while self.bin.len() % 4 != 0 {
+            self.bin.push(0);
+        }
+        let mut v = json!({"buffer": 0, "byteOffset": self.bin.len(), "byteLength": bytes.len()});
+        if let Some(t) = target {
+            v["target"] = json!(t);
+        }
+        self.bin.extend_from_slice(bytes);
+        self.views.push(v);
+        self.views.len() - 1
+    }
+
+    fn accessor(&mut self, view: usize, component: u32, count: usize, kind: &str, normalized: bool, min_max: Option<(Vec<f32>, Vec<f32>)>) -> usize {
+        let mut a = json!({"bufferView": view, "componentType": component, "count": count, "type": kind});
+        if normalized {
+            a["normalized"] = json!(true);
+        }
+        if let Some((lo, hi)) = min_max {
+            a["min"] = json!(lo);
+            a["max"] = json!(hi);
+        }
+        self.accessors.push(a);
+        self.accessors.len() - 1
+    }
+
+    fn floats(&mut self, values: &[f32], kind: &str, target: Option<u32>, with_bounds: bool) -> usize {
+        let width = match kind {
+            "SCALAR" => 1,
+            "VEC3" => 3,
+            "VEC4" => 4,
+            "MAT4" => 16,
+            _ => unreachable!("accessor type {kind}"),
+        };
+        let bytes: Vec<u8> = values.iter().flat_map(|v| v.to_le_bytes()).collect();
+        let view = self.view(&bytes, target);
+        let bounds = with_bounds.then(|| {
+            let mut lo = vec![f32::INFINITY; width];
+            let mut hi = vec![f32::NEG_INFINITY; width];
+            for chunk in values.chunks(width) {
+                for c in 0..width {
+                    lo[c] = lo[c].min(chunk[c]);
+                    hi[c] = hi[c].max(chunk[c]);
+                }
+            }
+            (lo, hi)
+        });
+        self.accessor(view, FLOAT, values.len() / width, kind, false, bounds)
+    }
+}
+
+/// Area-weighted vertex normals of the rest pose; vertices on no triangle get +Y so every
+/// normal is unit length (the validator requires it).
+pub fn vertex_normals(rest: &[DVec3], triangles: &[[u32; 3]]) -> Vec<[f32; 3]> {
+    let mut acc = vec![DVec3::ZERO; rest.len()];
+    for t in triangles {
+        let (a, b, c) = (rest[t[0] as usize], rest[t[1] as usize], rest[t[2] as usize]);
+        let n = (b - a).cross(c - a);
+        for &v in t {
+            acc[v as usize] += n;
+        }
+    }
+    acc.iter()
+        .map(|n| {
+            let n = n.normalize_or_zero();
+            let n = if n == DVec3::ZERO { DVec3::Y } else { n };
+            let f = [n.x as f32, n.y as f32, n.z as f32];
+            let len = (f[0] * f[0] + f[1] * f[1] + f[2] * f[2]).sqrt();
+            [f[0] / len, f[1] / len, f[2] / len]
+        })
+        .collect()
+}
+
+/// Quantises weights that sum to one into integers summing exactly to `scale`; the
+/// rounding remainder goes to the largest weight.
+pub fn quantize_weights(weights: &[f64; 4], scale: u32) -> [u32; 4] {
+    let mut q = [0u32; 4];
+    for (o, w) in q.iter_mut().zip(weights) {
+        *o = (w.max(0.0) * scale as f64).round() as u32;
+    }
+    let sum: i64 = q.iter().map(|v| *v as i64).sum();
+    let largest = (0..4).max_by(|&a, &b| weights[a].partial_cmp(&weights[b]).unwrap_or(std::cmp::Ordering::Equal).then(b.cmp(&a))).unwrap();
+    q[largest] = (q[largest] as i64 + scale as i64 - sum).max(0) as u32;
+    q
+}
+
+fn quat_f32(q: DQuat) -> [f32; 4] {
+    let q = q.normalize();
+    let f = [q.x as f32, q.y as f32, q.z as f32, q.w as f32];
+    let len = f.iter().map(|v| v * v).sum::<f32>().sqrt();
+    [f[0] / len, f[1] / len, f[2] / len, f[3] / len]
+}
+
+fn vec_f32(v: DVec3) -> [f32; 3] {
+    [v.x as f32, v.y as f32, v.z as f32]
+}
+
+/// Per-frame (translation, rotation) of a joint track, with quaternion signs kept
+/// continuous so LINEAR slerp between keys takes the short way.
+fn track(frames: impl Iterator<Item = Rigid>) -> (Vec<f32>, Vec<f32>) {
+    let mut t = Vec::new();
+    let mut r = Vec::new();
+    let mut prev: Option<DQuat> = None;
+    for m in frames {
+        let mut q = m.quat();
+        if let Some(p) = prev {
+            if p.dot(q) < 0.0 {
+                q = -q;
+            }
+        }
+        prev = Some(q);
+        t.extend_from_slice(&vec_f32(m.trans));
+        r.extend_from_slice(&quat_f32(q));
+    }
+    (t, r)
+}
+
+/// Builds the glTF JSON and its binary buffer.
+pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions) -> (Value, Vec<u8>) {
+    let n = rest.len();
+    let k = rig.bone_count();
+    let t_count = rig.frame_count();
+    let mut b = Builder::default();
+
+    // Mesh.
+    let positions: Vec<f32> = mesh.rest().iter().flatten().copied().collect();
+    let pos_acc = b.floats(&positions, "VEC3", Some(ARRAY_BUFFER), true);
+    let normals: Vec<f32> = vertex_normals(rest, &mesh.triangles).into_iter().flatten().collect();
+    let nrm_acc = b.floats(&normals, "VEC3", Some(ARRAY_BUFFER), false);
+    let joints_u16 = k + 1 > 256;
+    let mut joint_bytes = Vec::with_capacity(n * 8);
+    let mut weight_bytes = Vec::with_capacity(n * 8);
+    for inf in &rig.influences {
+        let scale = match opts.weights {
+            WeightEncoding::U16 => 65535,
+            WeightEncoding::U8 => 255,
+        };
+        let q = quantize_weights(&inf.weights, scale);
+        for slot in 0..4 {
+            // Joint 0 is the root; bone k is joint k + 1. Empty slots point at joint 0.
+            let joint = if q[slot] > 0 { inf.bones[slot] + 1 } else { 0 };
+            if joints_u16 {
+                joint_bytes.extend_from_slice(&(joint as u16).to_le_bytes());
+            } else {
+                joint_bytes.push(joint as u8);
+            }
+            match opts.weights {
+                WeightEncoding::U16 => weight_bytes.extend_from_slice(&(q[slot] as u16).to_le_bytes()),
+                WeightEncoding::U8 => weight_bytes.push(q[slot] as u8),
+            }
+        }
+    }
+    let jv = b.view(&joint_bytes, Some(ARRAY_BUFFER));
+    let joints_acc = b.accessor(jv, if joints_u16 { UNSIGNED_SHORT } else { UNSIGNED_BYTE }, n, "VEC4", false, None);
+    let wv = b.view(&weight_bytes, Some(ARRAY_BUFFER));
+    let weights_acc = b.accessor(wv, if opts.weights == WeightEncoding::U16 { UNSIGNED_SHORT } else { UNSIGNED_BYTE }, n, "VEC4", true, None);
+    let mut primitive = json!({
+        "attributes": {"POSITION": pos_acc, "NORMAL": nrm_acc, "JOINTS_0": joints_acc, "WEIGHTS_0": weights_acc},
+    });
+    if mesh.triangles.is_empty() {
+        primitive["mode"] = json!(0);
+    } else {
+        let (bytes, component): (Vec<u8>, u32) = if n < 65535 {
+            (mesh.triangles.iter().flatten().flat_map(|&i| (i as u16).to_le_bytes()).collect(), UNSIGNED_SHORT)
+        } else {
+            (mesh.triangles.iter().flatten().flat_map(|&i| i.to_le_bytes()).collect(), UNSIGNED_INT)
+        };
+        let iv = b.view(&bytes, Some(ELEMENT_ARRAY_BUFFER));
+        primitive["indices"] = json!(b.accessor(iv, component, mesh.triangles.len() * 3, "SCALAR", false, None));
+        primitive["mode"] = json!(4);
+    }
+
+    // Skin: joint 0 = root (bind = identity), joint k+1 = bone k bound at its Gaussian centre.
+    let mut ibm = Vec::with_capacity((k + 1) * 16);
+    ibm.extend(Rigid::IDENTITY.to_cols_array_4x4().iter().map(|v| *v as f32));
+    for bone in &rig.bones {
+        ibm.extend(Rigid::translation(-bone.center).to_cols_array_4x4().iter().map(|v| *v as f32));
+    }
+    let ibm_acc = b.floats(&ibm, "MAT4", None, false);
+
+    // Animation tracks: root node = T_root(t); bone node = T_k,local(t) · B_k.
+    let times: Vec<f32> = (0..t_count).map(|t| (t as f64 / mesh.fps) as f32).collect();
+    let time_acc = b.floats(&times, "SCALAR", None, true);
+    let mut samplers = Vec::new();
+    let mut channels = Vec::new();
+    let mut add_track = |b: &mut Builder, node: usize, frames: Vec<Rigid>| -> (Vec<f32>, Vec<f32>) {
+        let (tr, rot) = track(frames.into_iter());
+        let ta = b.floats(&tr, "VEC3", None, false);
+        let ra = b.floats(&rot, "VEC4", None, false);
+        for (acc, path) in [(ta, "translation"), (ra, "rotation")] {
+            samplers.push(json!({"input": time_acc, "output": acc, "interpolation": "LINEAR"}));
+            channels.push(json!({"sampler": samplers.len() - 1, "target": {"node": node, "path": path}}));
+        }
+        (tr[..3].to_vec(), rot[..4].to_vec())
+    };
+    let root_node = 1;
+    let (root_t, root_r) = add_track(&mut b, root_node, rig.root.clone());
+    let mut nodes = vec![
+        json!({"name": mesh.source.name.clone().unwrap_or_else(|| "mesh".into()), "mesh": 0, "skin": 0}),
+        json!({"name": "rigmo_root", "translation": root_t, "rotation": root_r, "children": (0..k).map(|j| j + 2).collect::<Vec<_>>(),
+               "extras": {"rigmo": {"role": "root", "bones": k}}}),
+    ];
+    for (j, bone) in rig.bones.iter().enumerate() {
+        let bind = Rigid::translation(bone.center);
+        let frames: Vec<Rigid> = (0..t_count).map(|t| rig.local[t * k + j].compose(&bind)).collect();
+        let (tr, rot) = add_track(&mut b, j + 2, frames);
+        let r = bone.rotation.normalize();
+        nodes.push(json!({
+            "name": format!("bone_{j:03}"),
+            "translation": tr,
+            "rotation": rot,
+            "extras": {"rigmo": {"gaussian": {
+                "center": [bone.center.x, bone.center.y, bone.center.z],
+                "scale": [bone.scale.x, bone.scale.y, bone.scale.z],
+                "rotation": [r.x, r.y, r.z, r.w],
+            }}},
+        }));
+    }
+
+    let doc = json!({
+        "asset": {"version": "2.0", "generator": opts.generator},
+        "scene": 0,
+        "scenes": [{"nodes": [0, root_node]}],
+        "nodes": nodes,
+        "meshes": [{"name": mesh.source.name.clone().unwrap_or_else(|| "mesh".into()), "primitives": [primitive]}],
+        "skins": [{"name": "rigmo_skin", "joints": (1..=k + 1).collect::<Vec<_>>(), "inverseBindMatrices": ibm_acc, "skeleton": root_node}],
+        "animations": [{"name": "rigmo", "samplers": samplers, "channels": channels}],
+        "accessors": b.accessors,
+        "bufferViews": b.views,
+        "buffers": [{"byteLength": b.bin.len()}],
+    });
+    (doc, b.bin)
+}
+
+/// A binary `.glb`.
+pub fn write_glb(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions) -> Vec<u8> {
+    let (doc, mut bin) = build(mesh, rest, rig, opts);
+    let mut json_bytes = serde_json::to_vec(&doc).expect("glTF JSON serialises");
+    while json_bytes.len() % 4 != 0 {
+        json_bytes.push(b' ');
+    }
+    while bin.len() % 4 != 0 {
+        bin.push(0);
+    }
+    let total = 12 + 8 + json_bytes.len() + 8 + bin.len();
+    let mut out = Vec::with_capacity(total);
+    out.extend_from_slice(b"glTF");
+    out.extend_from_slice(&2u32.to_le_bytes());
+    out.extend_from_slice(&(total as u32).to_le_bytes());
+    out.extend_from_slice(&(json_bytes.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"JSON");
+    out.extend_from_slice(&json_bytes);
+    out.extend_from_slice(&(bin.len() as u32).to_le_bytes());
+    out.extend_from_slice(b"BIN\0");
+    out.extend_from_slice(&bin);
+    out
+}
+
+/// A `.gltf` JSON plus its external buffer named `bin_name` (returned as (json, bin)).
+pub fn write_gltf_separate(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions, bin_name: &str) -> (Vec<u8>, Vec<u8>) {
+    let (mut doc, bin) = build(mesh, rest, rig, opts);
+    doc["buffers"][0]["uri"] = json!(bin_name);
+    let mut text = serde_json::to_vec_pretty(&doc).expect("glTF JSON serialises");
+    text.push(b'\n');
+    (text, bin)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn quantized_weights_sum_exactly() {
+        for w in [[1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0, 0.0], [0.5, 0.25, 0.125, 0.125], [0.9999, 0.0001, 0.0, 0.0]] {
+            for scale in [255, 65535] {
+                let q = quantize_weights(&w, scale);
+                assert_eq!(q.iter().sum::<u32>(), scale, "{w:?}");
+            }
+        }
+    }
+}
