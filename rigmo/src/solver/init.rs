@@ -8,7 +8,7 @@ use crate::math::{ProcrustesSums, Rigid};
 use rayon::prelude::*;
 use std::cmp::Ordering;
 
-const LLOYD_ITERATIONS: usize = 4;
+const LLOYD_ITERATIONS: usize = 12;
 
 /// Cluster label per vertex, labels 0..K' with K' ≤ `k`.
 pub fn cluster(seq: &Sequence, samples: &[usize], k: usize, seed: u64, progress: &mut dyn FnMut(Progress)) -> Vec<u32> {

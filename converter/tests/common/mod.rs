@@ -1,0 +1,104 @@
+//! Helpers shared by the integration tests: an independent glTF skinning evaluator (reads
+//! only the written file, through the `gltf` crate) and the E_RMS definition.
+#![allow(dead_code)]
+
+use glam::{Mat4, Quat, Vec3};
+use std::path::{Path, PathBuf};
+
+pub fn golden_dir() -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/golden")
+}
+
+/// Skinned positions [T][N] of a rigmo-style glb: every joint animated with LINEAR keys at
+/// the frame times, sampled at key k for frame k.
+pub fn evaluate_glb(bytes: &[u8]) -> anyhow::Result<Vec<Vec<[f64; 3]>>> {
+    let (doc, buffers, _) = gltf::import_slice(bytes)?;
+    let get = |b: gltf::Buffer| buffers.get(b.index()).map(|d| &d.0[..]);
+    let node = doc.nodes().find(|n| n.skin().is_some() && n.mesh().is_some()).ok_or_else(|| anyhow::anyhow!("no skinned mesh node"))?;
+    let skin = node.skin().unwrap();
+    let mesh = node.mesh().unwrap();
+    let mut positions = Vec::new();
+    let mut joints = Vec::new();
+    let mut weights = Vec::new();
+    for prim in mesh.primitives() {
+        let r = prim.reader(get);
+        positions.extend(r.read_positions().unwrap());
+        joints.extend(r.read_joints(0).unwrap().into_u16());
+        weights.extend(r.read_weights(0).unwrap().into_f32());
+    }
+    let ibm: Vec<Mat4> = skin.reader(get).read_inverse_bind_matrices().unwrap().map(|m| Mat4::from_cols_array_2d(&m)).collect();
+    let anim = doc.animations().next().ok_or_else(|| anyhow::anyhow!("no animation"))?;
+    let node_count = doc.nodes().len();
+    let mut tracks: Vec<(Option<Vec<[f32; 3]>>, Option<Vec<[f32; 4]>>)> = vec![(None, None); node_count];
+    let mut frames = 0;
+    for ch in anim.channels() {
+        let r = ch.reader(get);
+        frames = r.read_inputs().unwrap().count();
+        let idx = ch.target().node().index();
+        match r.read_outputs().unwrap() {
+            gltf::animation::util::ReadOutputs::Translations(t) => tracks[idx].0 = Some(t.collect()),
+            gltf::animation::util::ReadOutputs::Rotations(q) => tracks[idx].1 = Some(q.into_f32().collect()),
+            _ => anyhow::bail!("unexpected channel"),
+        }
+    }
+    let mut parent = vec![None; node_count];
+    for n in doc.nodes() {
+        for c in n.children() {
+            parent[c.index()] = Some(n.index());
+        }
+    }
+    let mut out = Vec::with_capacity(frames);
+    for f in 0..frames {
+        let local = |i: usize| -> Mat4 {
+            let n = doc.nodes().nth(i).unwrap();
+            let (t, r, s) = n.transform().decomposed();
+            let t = tracks[i].0.as_ref().map_or(t, |v| v[f]);
+            let r = tracks[i].1.as_ref().map_or(r, |v| v[f]);
+            Mat4::from_scale_rotation_translation(Vec3::from(s), Quat::from_array(r), Vec3::from(t))
+        };
+        let world = |mut i: usize| -> Mat4 {
+            let mut m = local(i);
+            while let Some(p) = parent[i] {
+                m = local(p) * m;
+                i = p;
+            }
+            m
+        };
+        let joint_mats: Vec<Mat4> = skin.joints().enumerate().map(|(j, n)| world(n.index()) * ibm[j]).collect();
+        let frame: Vec<[f64; 3]> = positions
+            .iter()
+            .zip(&joints)
+            .zip(&weights)
+            .map(|((p, j), w)| {
+                let mut acc = Vec3::ZERO;
+                for s in 0..4 {
+                    acc += w[s] * joint_mats[j[s] as usize].transform_point3(Vec3::from(*p));
+                }
+                [acc.x as f64, acc.y as f64, acc.z as f64]
+            })
+            .collect();
+        out.push(frame);
+    }
+    Ok(out)
+}
+
+/// E_RMS = 1000·sqrt(Σ|v−v̂|²/(3NT))/D, D = first-frame bbox diagonal of the truth.
+pub fn e_rms(truth: &[[f32; 3]], n: usize, recon: &[Vec<[f64; 3]>]) -> f64 {
+    let mut lo = [f64::INFINITY; 3];
+    let mut hi = [f64::NEG_INFINITY; 3];
+    for p in &truth[..n] {
+        for c in 0..3 {
+            lo[c] = lo[c].min(p[c] as f64);
+            hi[c] = hi[c].max(p[c] as f64);
+        }
+    }
+    let d = ((hi[0] - lo[0]).powi(2) + (hi[1] - lo[1]).powi(2) + (hi[2] - lo[2]).powi(2)).sqrt();
+    let mut sum = 0.0;
+    for (t, frame) in recon.iter().enumerate() {
+        for (i, r) in frame.iter().enumerate() {
+            let v = truth[t * n + i];
+            sum += (0..3).map(|c| (v[c] as f64 - r[c]).powi(2)).sum::<f64>();
+        }
+    }
+    1000.0 * (sum / (3.0 * (n * recon.len()) as f64)).sqrt() / d
+}
