@@ -1,0 +1,110 @@
+//! The `rigmo` binary end to end: outputs, exit codes, determinism, no half-written files.
+
+mod common;
+
+use common::golden_dir;
+use std::path::{Path, PathBuf};
+use std::process::Command;
+
+fn rigmo() -> Command {
+    Command::new(env!("CARGO_BIN_EXE_rigmo"))
+}
+
+fn tmp(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("rigmo-cli-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
+fn fox() -> PathBuf {
+    golden_dir().join("riggedsimple/anim.pc2")
+}
+
+#[test]
+fn converts_to_every_output_kind_and_reports() {
+    let d = tmp("kinds");
+    let out = rigmo()
+        .args(["convert", fox().to_str().unwrap(), "--bones", "4", "-q", "--report"])
+        .arg(d.join("r.json"))
+        .args(["-o", d.join("a.glb").to_str().unwrap(), "-o", d.join("b.gltf").to_str().unwrap(), "-o", d.join("c.pc2").to_str().unwrap(), "-o", d.join("frames").to_str().unwrap()])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    for f in ["a.glb", "b.gltf", "b.bin", "c.pc2", "frames/frame_00.obj", "frames/frame_61.obj", "r.json"] {
+        assert!(d.join(f).is_file(), "{f} missing");
+    }
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("r.json")).unwrap()).unwrap();
+    assert_eq!(report["input"]["vertices"], 160);
+    assert!(report["metrics"]["e_rms"].as_f64().unwrap() < 0.05);
+    // The reconstruction caches read back as what the rig produces.
+    let back = rigmo().args(["inspect", d.join("frames").to_str().unwrap()]).output().unwrap();
+    assert!(back.status.success());
+    let info: serde_json::Value = serde_json::from_slice(&back.stdout).unwrap();
+    assert_eq!(info["frames"], 62);
+    // Nothing temporary is left behind.
+    assert!(std::fs::read_dir(&d).unwrap().all(|e| !e.unwrap().file_name().to_string_lossy().contains(".tmp-")));
+}
+
+#[test]
+fn same_input_gives_identical_bytes_whatever_the_threads() {
+    let d = tmp("det");
+    for (name, threads) in [("one.glb", "1"), ("two.glb", "2")] {
+        let st = rigmo().args(["convert", fox().to_str().unwrap(), "-q", "--threads", threads, "-o"]).arg(d.join(name)).status().unwrap();
+        assert!(st.success());
+    }
+    assert_eq!(std::fs::read(d.join("one.glb")).unwrap(), std::fs::read(d.join("two.glb")).unwrap());
+}
+
+fn exit_code(args: &[&str]) -> i32 {
+    rigmo().args(args).output().unwrap().status.code().unwrap()
+}
+
+#[test]
+fn exit_codes_are_documented_ones() {
+    let d = tmp("codes");
+    let out = d.join("x.glb");
+    let out = out.to_str().unwrap();
+    // 2: bad arguments.
+    assert_eq!(exit_code(&["convert"]), 2);
+    assert_eq!(exit_code(&["convert", fox().to_str().unwrap(), "-o", d.join("x.abc").to_str().unwrap()]), 2);
+    assert_eq!(exit_code(&["convert", fox().to_str().unwrap(), "--max-influences", "9", "-o", out]), 2);
+    assert_eq!(exit_code(&["convert", fox().to_str().unwrap(), "--bones", "0", "-o", out]), 2);
+    // 3: unreadable input.
+    assert_eq!(exit_code(&["convert", "/nonexistent/a.pc2", "-o", out]), 3);
+    // 4: invalid input: truncated cache, wrong magic, missing topology.
+    let bytes = std::fs::read(fox()).unwrap();
+    let bad = d.join("cut/anim.pc2");
+    std::fs::create_dir_all(bad.parent().unwrap()).unwrap();
+    std::fs::copy(golden_dir().join("riggedsimple/mesh.obj"), d.join("cut/mesh.obj")).unwrap();
+    std::fs::write(&bad, &bytes[..bytes.len() - 7]).unwrap();
+    let o = rigmo().args(["convert", bad.to_str().unwrap(), "-o", out]).output().unwrap();
+    assert_eq!(o.status.code(), Some(4));
+    let msg = String::from_utf8_lossy(&o.stderr);
+    assert!(msg.contains("cut/anim.pc2") && msg.contains("bytes"), "{msg}");
+    let lonely = d.join("lonely.pc2");
+    std::fs::write(&lonely, &bytes).unwrap();
+    assert_eq!(exit_code(&["convert", lonely.to_str().unwrap(), "-o", out]), 4);
+    // A failed run leaves no output.
+    assert!(!Path::new(out).exists());
+    // 5: output folder cannot be created.
+    assert_eq!(exit_code(&["convert", fox().to_str().unwrap(), "-q", "-o", "/proc/rigmo-cannot/x.glb"]), 5);
+}
+
+#[test]
+fn refuses_to_overwrite_its_input() {
+    let d = tmp("self");
+    let p = d.join("anim.pc2");
+    std::fs::copy(fox(), &p).unwrap();
+    std::fs::copy(golden_dir().join("riggedsimple/mesh.obj"), d.join("mesh.obj")).unwrap();
+    let before = std::fs::read(&p).unwrap();
+    assert_eq!(exit_code(&["convert", p.to_str().unwrap(), "-o", p.to_str().unwrap()]), 2);
+    assert_eq!(std::fs::read(&p).unwrap(), before);
+}
+
+#[test]
+fn help_explains_exit_codes() {
+    let o = rigmo().args(["convert", "--help"]).output().unwrap();
+    let text = String::from_utf8_lossy(&o.stdout);
+    assert!(text.contains("Exit codes") && text.contains("--bones") && text.contains("invalid input"));
+}

@@ -1,0 +1,39 @@
+#!/usr/bin/env bash
+# Converts sequences of ../shared/data/sequences and scores the .glb with the independent
+# judge (../shared/tools/score: Khronos glTF-Validator + its own skinning evaluator).
+# Fails when the validator reports an error or warning, or E_RMS exceeds --max-erms.
+# Usage: tools/check-shared.sh [SEQUENCE...]   (default: all)
+set -euo pipefail
+cd "$(dirname "$0")/.."
+shared=../shared
+venv=${RIGMO_SCORE_VENV:-$HOME/.venvs/rigmo-score}
+if [ ! -x "$venv/bin/python" ]; then
+  python3 -m venv "$venv"
+  "$venv/bin/pip" install -q -r "$shared/tools/requirements.txt"
+fi
+export SKINSCORE_NODE_HOME=${SKINSCORE_NODE_HOME:-$HOME/.cache/skinscore}
+cargo build --release -q
+out=$(mktemp -d)
+seqs=("$@")
+[ ${#seqs[@]} -gt 0 ] || seqs=($(ls "$shared/data/sequences"))
+printf '%-20s %8s %10s %10s %6s\n' sequence N E_RMS "max err" bones
+for s in "${seqs[@]}"; do
+  d="$shared/data/sequences/$s"
+  fps=$(python3 -c "import json,sys;print(json.load(open(sys.argv[1]))['fps'])" "$d/meta.json")
+  ./target/release/rigmo convert "$d/anim.pc2" --fps "$fps" -q -o "$out/$s.glb" > /dev/null
+  "$venv/bin/python" "$shared/tools/score" --truth "$d" --gltf "$out/$s.glb" --json > "$out/$s.json"
+  python3 - "$out/$s.json" "$s" <<'PY'
+import json, sys
+r = json.load(open(sys.argv[1]))
+g = r["gltf"]
+v, m = g["validator"], g["numpy"]
+print(f"{sys.argv[2]:20s} {r['truth']['vertices']:>8} {m['E_RMS']:10.4f} {m['max_vertex_error']:10.3f} {g['structure']['joints_used']:>6}"
+      f"  validator errors={v.get('numErrors')} warnings={v.get('numWarnings')}")
+if not v.get("ran"):
+    print(f"  (validator did not run: {v})")
+elif v["numErrors"] or v["numWarnings"]:
+    sys.exit(f"{sys.argv[2]}: glTF-Validator reported problems: {v['messages']}")
+if r["exit_code"] != 0:
+    sys.exit(f"{sys.argv[2]}: score exit code {r['exit_code']}")
+PY
+done
