@@ -86,6 +86,9 @@ pub struct ConvertArgs {
     /// Seed for the cluster-splitting choice; the same seed gives the same bytes.
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    /// Independent initialisations tried (each a short pilot solve); the best is kept.
+    #[arg(long, default_value_t = 3)]
+    pub restarts: usize,
     /// Worker threads (default: all cores). Output does not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
@@ -203,6 +206,7 @@ fn run_convert(args: ConvertArgs) -> Result<i32, ConvertError> {
             tolerance: args.tolerance,
             patience: args.patience,
             seed: args.seed,
+            restarts: args.restarts,
             ..SolverConfig::default()
         },
         ..ConvertOptions::default()

@@ -41,11 +41,16 @@ pub struct SolverConfig {
     pub candidates: usize,
     /// Frames used by clustering and candidate selection (evenly spaced, incl. first/last).
     pub sample_frames: usize,
+    /// Independent initialisations (split seeds `seed`, `seed+1`, ...); each runs
+    /// `pilot_iterations` and the best one is carried on. Alternation from one clustering
+    /// lands in a local minimum; a few starts are cheap next to the full solve.
+    pub restarts: usize,
+    pub pilot_iterations: usize,
 }
 
 impl Default for SolverConfig {
     fn default() -> Self {
-        SolverConfig { bones: 32, max_influences: 4, iterations: 30, tolerance: 1e-3, patience: 3, seed: 0, candidates: 6, sample_frames: 24 }
+        SolverConfig { bones: 32, max_influences: 4, iterations: 30, tolerance: 1e-3, patience: 3, seed: 0, candidates: 6, sample_frames: 24, restarts: 3, pilot_iterations: 5 }
     }
 }
 
@@ -137,37 +142,82 @@ pub fn solve(seq: &Sequence, cfg: &SolverConfig, progress: &mut dyn FnMut(Progre
     let diag = seq.diagonal();
     let samples = sample_frames(t_count, cfg.sample_frames);
 
-    // 1. Motion-aware clustering into at most K rigid parts.
-    let labels = init::cluster(seq, &samples, k_req, cfg.seed, progress);
-    let k = labels.iter().copied().max().map_or(1, |m| m as usize + 1);
-    let mut influences: Vec<Influences> = labels.iter().map(|&l| Influences::one_hot(l)).collect();
-    let mut world = transforms::fit_hard(seq, &labels, k);
-
     let mut report = SolveReport { bones_requested: cfg.bones, ..Default::default() };
-    let mut err = transforms::total_error(seq, &influences, &world, k);
-    let mut e_rms = crate::metrics::e_rms_from_sum(err, n, t_count, diag);
-    report.e_rms_history.push(e_rms);
-    let mut best = (e_rms, influences.clone(), world.clone());
-    let mut stalls = 0;
+    // 1. Motion-aware clustering into at most K rigid parts, from a few split seeds; each
+    //    start runs a short pilot and the best one goes on.
+    let mut chosen: Option<State> = None;
+    for r in 0..cfg.restarts.max(1) {
+        let labels = init::cluster(seq, &samples, k_req, cfg.seed.wrapping_add(r as u64), progress);
+        let k = labels.iter().copied().max().map_or(1, |m| m as usize + 1);
+        let influences: Vec<Influences> = labels.iter().map(|&l| Influences::one_hot(l)).collect();
+        let world = transforms::fit_hard(seq, &labels, k);
+        let err = transforms::total_error(seq, &influences, &world, k);
+        let mut state = State { k, influences, world, err, iterations_done: 0, history: vec![crate::metrics::e_rms_from_sum(err, n, t_count, diag)], reseeded: 0 };
+        let pilot = if cfg.restarts > 1 { cfg.pilot_iterations.min(cfg.iterations) } else { 0 };
+        alternate(seq, cfg, &samples, &mut state, pilot, diag, progress);
+        if chosen.as_ref().map_or(true, |c| state.err < c.err) {
+            chosen = Some(state);
+        }
+    }
+    let mut state = chosen.expect("at least one start");
+    let left = cfg.iterations.saturating_sub(state.iterations_done);
+    alternate(seq, cfg, &samples, &mut state, left, diag, progress);
+    report.iterations = state.iterations_done;
+    report.e_rms_history = state.history.clone();
+    report.bones_reseeded = state.reseeded;
+    let k = state.k;
+    let (influences, world) = (state.influences, state.world);
 
-    for iteration in 0..cfg.iterations {
-        if err <= 0.0 {
+    // 3. Drop bones without weight, then describe each kept bone as a Gaussian.
+    let (influences, world, kept) = prune(influences, world, k, t_count);
+    report.bones_used = kept;
+    report.bones_pruned = k_req - kept.min(k_req);
+    let bones = fit_gaussians(seq.rest, &influences, kept, diag);
+    let root = root_track(seq);
+    Ok((Rig::from_world_tracks(bones, influences, root, &world), report))
+}
+
+/// The alternation's state; `influences`/`world` always hold the best rig seen so far.
+struct State {
+    k: usize,
+    influences: Vec<Influences>,
+    world: Vec<Rigid>,
+    /// Σ|v − v̂|² of the best rig.
+    err: f64,
+    iterations_done: usize,
+    history: Vec<f64>,
+    reseeded: usize,
+}
+
+/// Runs up to `iterations` weight/transform alternations on `state`, stopping early on
+/// stalls; keeps the best rig.
+fn alternate(seq: &Sequence, cfg: &SolverConfig, samples: &[usize], state: &mut State, iterations: usize, diag: f64, progress: &mut dyn FnMut(Progress)) {
+    let (n, t_count, k) = (seq.vertices, seq.frame_count, state.k);
+    let mut influences = state.influences.clone();
+    let mut world = state.world.clone();
+    let mut e_rms = crate::metrics::e_rms_from_sum(state.err, n, t_count, diag);
+    let mut stalls = 0;
+    for _ in 0..iterations {
+        if state.err <= 0.0 {
             break;
         }
-        // 2a. Weights: per-vertex simplex least squares over candidate bones.
-        let vertex_err = weights::update(seq, &samples, &world, k, cfg, &mut influences);
-        // 2b. Bones nobody uses any more are moved to where the fit is worst.
+        let iteration = state.iterations_done;
+        // Weights: per-vertex simplex least squares over candidate bones.
+        let vertex_err = weights::update(seq, samples, &world, k, cfg, &mut influences);
+        // Bones nobody uses any more are moved to where the fit is worst.
         let may_reseed = iteration + 3 < cfg.iterations;
         let reseeded = if may_reseed { reseed_dead_bones(seq, &mut influences, &mut world, k, &vertex_err, diag) } else { 0 };
-        report.bones_reseeded += reseeded;
-        // 2c. Transforms: residual weighted Procrustes, bone by bone, each frame.
-        err = transforms::update(seq, &influences, &mut world, k);
+        state.reseeded += reseeded;
+        // Transforms: residual weighted Procrustes, bone by bone, each frame.
+        let err = transforms::update(seq, &influences, &mut world, k);
         let next = crate::metrics::e_rms_from_sum(err, n, t_count, diag);
-        report.e_rms_history.push(next);
-        report.iterations = iteration + 1;
-        progress(Progress::Iteration { iteration: iteration + 1, of: cfg.iterations, e_rms: next });
-        if next < best.0 {
-            best = (next, influences.clone(), world.clone());
+        state.history.push(next);
+        state.iterations_done += 1;
+        progress(Progress::Iteration { iteration: state.iterations_done, of: cfg.iterations, e_rms: next });
+        if err < state.err {
+            state.err = err;
+            state.influences.clone_from(&influences);
+            state.world.clone_from(&world);
         }
         let improvement = if e_rms > 0.0 { (e_rms - next) / e_rms } else { 0.0 };
         e_rms = next;
@@ -180,15 +230,6 @@ pub fn solve(seq: &Sequence, cfg: &SolverConfig, progress: &mut dyn FnMut(Progre
             stalls = 0;
         }
     }
-    let (_, influences, world) = best;
-
-    // 3. Drop bones without weight, then describe each kept bone as a Gaussian.
-    let (influences, world, kept) = prune(influences, world, k, t_count);
-    report.bones_used = kept;
-    report.bones_pruned = k_req - kept.min(k_req);
-    let bones = fit_gaussians(seq.rest, &influences, kept, diag);
-    let root = root_track(seq);
-    Ok((Rig::from_world_tracks(bones, influences, root, &world), report))
 }
 
 fn validate(cfg: &SolverConfig) -> Result<(), RigError> {
