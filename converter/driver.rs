@@ -18,7 +18,10 @@ pub struct ConvertOptions {
 
 impl Default for ConvertOptions {
     fn default() -> Self {
-        ConvertOptions { solver: SolverConfig::default(), chamfer_frames: 20 }
+        ConvertOptions {
+            solver: SolverConfig::default(),
+            chamfer_frames: 20,
+        }
     }
 }
 
@@ -39,7 +42,10 @@ pub fn to_dvec(p: &[f32; 3]) -> DVec3 {
 
 pub fn convert(mesh: &AnimatedMesh, opts: &ConvertOptions, progress: &mut dyn FnMut(Progress)) -> Result<Converted, ConvertError> {
     mesh.validate()?;
-    let rig_err = |source| ConvertError::Rig { path: mesh.source.path.clone(), source };
+    let rig_err = |source| ConvertError::Rig {
+        path: mesh.source.path.clone(),
+        source,
+    };
     let rest: Vec<DVec3> = mesh.rest().iter().map(to_dvec).collect();
     let seq = rigmo::Sequence::new(&rest, &mesh.frames).map_err(rig_err)?;
     let started = Instant::now();
@@ -47,7 +53,14 @@ pub fn convert(mesh: &AnimatedMesh, opts: &ConvertOptions, progress: &mut dyn Fn
     let seconds_solve = started.elapsed().as_secs_f64();
     let started = Instant::now();
     let metrics = measure(mesh, &rest, &rig, opts.chamfer_frames);
-    Ok(Converted { rest, rig, solve, metrics, seconds_solve, seconds_metrics: started.elapsed().as_secs_f64() })
+    Ok(Converted {
+        rest,
+        rig,
+        solve,
+        metrics,
+        seconds_solve,
+        seconds_metrics: started.elapsed().as_secs_f64(),
+    })
 }
 
 /// E_RMS and max error over every frame; Chamfer over `chamfer_frames` evenly spaced ones.
@@ -55,7 +68,11 @@ pub fn measure(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, chamfer_frames: u
     let t_count = mesh.frame_count();
     let mut acc = ErrorAccumulator::new(rest);
     let (centre, inv) = chamfer_normalisation(rest);
-    let chamfer_at: Vec<usize> = if chamfer_frames == 0 { (0..t_count).collect() } else { rigmo::solver::sample_frames(t_count, chamfer_frames) };
+    let chamfer_at: Vec<usize> = if chamfer_frames == 0 {
+        (0..t_count).collect()
+    } else {
+        rigmo::solver::sample_frames(t_count, chamfer_frames)
+    };
     let (mut l1, mut l2) = (0.0, 0.0);
     for t in 0..t_count {
         let truth: Vec<DVec3> = mesh.frame(t).iter().map(to_dvec).collect();
@@ -70,5 +87,10 @@ pub fn measure(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, chamfer_frames: u
         }
     }
     let c = chamfer_at.len().max(1) as f64;
-    Metrics { e_rms: acc.e_rms(), max_error: acc.max_error(), chamfer_l1: l1 / c, chamfer_l2: l2 / c }
+    Metrics {
+        e_rms: acc.e_rms(),
+        max_error: acc.max_error(),
+        chamfer_l1: l1 / c,
+        chamfer_l2: l2 / c,
+    }
 }

@@ -7,7 +7,12 @@ pub enum ConvertError {
     #[error("{path}: cannot read: {source}")]
     Io { path: PathBuf, source: std::io::Error },
     #[error("{path}: at byte {offset}: expected {expected}, found {found}")]
-    Malformed { path: PathBuf, offset: u64, expected: String, found: String },
+    Malformed {
+        path: PathBuf,
+        offset: u64,
+        expected: String,
+        found: String,
+    },
     #[error("{path}: line {line}: {message}")]
     Parse { path: PathBuf, line: usize, message: String },
     #[error("{path}: {message}")]
@@ -37,7 +42,10 @@ impl ConvertError {
     pub fn exit_code(&self) -> i32 {
         match self {
             ConvertError::Io { .. } => exit_code::UNREADABLE_INPUT,
-            ConvertError::Malformed { .. } | ConvertError::Parse { .. } | ConvertError::Invalid { .. } | ConvertError::Unsupported { .. } => exit_code::INVALID_INPUT,
+            ConvertError::Malformed { .. }
+            | ConvertError::Parse { .. }
+            | ConvertError::Invalid { .. }
+            | ConvertError::Unsupported { .. } => exit_code::INVALID_INPUT,
             ConvertError::Rig { source, .. } => match source {
                 rigmo::RigError::InvalidOption { .. } => exit_code::BAD_ARGUMENTS,
                 _ => exit_code::INVALID_INPUT,
@@ -47,10 +55,16 @@ impl ConvertError {
     }
 
     pub fn invalid(path: &std::path::Path, message: impl Into<String>) -> Self {
-        ConvertError::Invalid { path: path.to_path_buf(), message: message.into() }
+        ConvertError::Invalid {
+            path: path.to_path_buf(),
+            message: message.into(),
+        }
     }
 
     pub fn io(path: &std::path::Path, source: std::io::Error) -> Self {
-        ConvertError::Io { path: path.to_path_buf(), source }
+        ConvertError::Io {
+            path: path.to_path_buf(),
+            source,
+        }
     }
 }

@@ -56,18 +56,38 @@ impl AnimatedMesh {
             return Err(crate::ConvertError::invalid(path, "the mesh has no vertices"));
         }
         if self.frames.is_empty() || self.frames.len() % self.vertices != 0 {
-            return Err(crate::ConvertError::invalid(path, format!("{} positions is not a whole number of frames of {} vertices", self.frames.len(), self.vertices)));
+            return Err(crate::ConvertError::invalid(
+                path,
+                format!(
+                    "{} positions is not a whole number of frames of {} vertices",
+                    self.frames.len(),
+                    self.vertices
+                ),
+            ));
         }
         if let Some(idx) = self.frames.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
-            return Err(crate::ConvertError::invalid(path, format!("non-finite position at frame {}, vertex {}", idx / self.vertices, idx % self.vertices)));
+            return Err(crate::ConvertError::invalid(
+                path,
+                format!(
+                    "non-finite position at frame {}, vertex {}",
+                    idx / self.vertices,
+                    idx % self.vertices
+                ),
+            ));
         }
         for (f, tri) in self.triangles.iter().enumerate() {
             if let Some(&bad) = tri.iter().find(|&&v| v as usize >= self.vertices) {
-                return Err(crate::ConvertError::invalid(path, format!("triangle {f} references vertex {bad}, but the mesh has {} vertices", self.vertices)));
+                return Err(crate::ConvertError::invalid(
+                    path,
+                    format!("triangle {f} references vertex {bad}, but the mesh has {} vertices", self.vertices),
+                ));
             }
         }
         if !(self.fps.is_finite() && self.fps > 0.0) {
-            return Err(crate::ConvertError::invalid(path, format!("frame rate {} is not a positive number", self.fps)));
+            return Err(crate::ConvertError::invalid(
+                path,
+                format!("frame rate {} is not a positive number", self.fps),
+            ));
         }
         Ok(())
     }

@@ -20,11 +20,12 @@ printf '%-20s %8s %10s %10s %6s\n' sequence N E_RMS "max err" bones
 for s in "${seqs[@]}"; do
   d="$shared/data/sequences/$s"
   fps=$(python3 -c "import json,sys;print(json.load(open(sys.argv[1]))['fps'])" "$d/meta.json")
-  ./target/release/rigmo convert "$d/anim.pc2" --fps "$fps" -q -o "$out/$s.glb" > /dev/null
+  ./target/release/rigmo convert "$d/anim.pc2" --fps "$fps" -q -o "$out/$s.glb" --report "$out/$s.report.json" > /dev/null
   "$venv/bin/python" "$shared/tools/score" --truth "$d" --gltf "$out/$s.glb" --json > "$out/$s.json"
-  python3 - "$out/$s.json" "$s" <<'PY'
+  python3 - "$out/$s.json" "$s" "$out/$s.report.json" <<'PY'
 import json, sys
 r = json.load(open(sys.argv[1]))
+own = json.load(open(sys.argv[3]))["metrics"]
 g = r["gltf"]
 v, m = g["validator"], g["numpy"]
 print(f"{sys.argv[2]:20s} {r['truth']['vertices']:>8} {m['E_RMS']:10.4f} {m['max_vertex_error']:10.3f} {g['structure']['joints_used']:>6}"
@@ -33,6 +34,12 @@ if not v.get("ran"):
     print(f"  (validator did not run: {v})")
 elif v["numErrors"] or v["numWarnings"]:
     sys.exit(f"{sys.argv[2]}: glTF-Validator reported problems: {v['messages']}")
+# rigmo's own metric code must agree with the judge's definitions (the file is f32 and
+# weights are 16-bit, so allow what quantisation explains).
+for mine, theirs in (("e_rms", "E_RMS"), ("max_error", "max_vertex_error")):
+    a, b = own[mine], m[theirs]
+    if abs(a - b) > 2e-3 + 1e-2 * b:
+        sys.exit(f"{sys.argv[2]}: rigmo's {mine} {a} disagrees with score's {theirs} {b}")
 if r["exit_code"] != 0:
     sys.exit(f"{sys.argv[2]}: score exit code {r['exit_code']}")
 PY

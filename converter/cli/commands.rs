@@ -1,8 +1,11 @@
-use rigmo_converter::readers::{self, ReadOptions};
-use rigmo_converter::writers::{self, cache, gltf::{GltfOptions, WeightEncoding}};
-use rigmo_converter::{convert, exit_code, AnimatedMesh, ConvertError, ConvertOptions, Converted};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use rigmo::{Progress, SolverConfig};
+use rigmo_converter::readers::{self, ReadOptions};
+use rigmo_converter::writers::{
+    self, cache,
+    gltf::{GltfOptions, WeightEncoding},
+};
+use rigmo_converter::{convert, exit_code, AnimatedMesh, ConvertError, ConvertOptions, Converted};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -39,6 +42,26 @@ pub enum Command {
     /// Print what a reader sees in a cache: vertices, frames, fps, bounding box, topology.
     #[command(after_help = AFTER_HELP)]
     Inspect(InspectArgs),
+    /// Convert sequence folders (mesh.obj + anim.pc2, fps from meta.json when present) and
+    /// print a table: N, T, bones asked/used, E_RMS, max error, Chamfer L1/L2, seconds per
+    /// stage, peak memory. Nothing is written.
+    #[command(after_help = AFTER_HELP)]
+    Bench(BenchArgs),
+}
+
+#[derive(Args, Debug)]
+pub struct BenchArgs {
+    /// Sequence folders, each holding mesh.obj and anim.pc2.
+    #[arg(required = true)]
+    pub dirs: Vec<PathBuf>,
+    #[arg(long, default_value_t = 32)]
+    pub bones: usize,
+    /// Frame rate for folders without meta.json.
+    #[arg(long, default_value_t = 30.0)]
+    pub fps: f64,
+    /// Chamfer frames per sequence (evenly spaced; 0 = all).
+    #[arg(long, default_value_t = 20)]
+    pub chamfer_frames: usize,
 }
 
 #[derive(Args, Debug)]
@@ -113,16 +136,99 @@ pub fn run(cli: Cli) -> Result<i32, ConvertError> {
     match cli.command {
         Command::Convert(args) => run_convert(args),
         Command::Inspect(args) => run_inspect(args),
+        Command::Bench(args) => run_bench(args),
     }
+}
+
+/// Peak resident memory of this process in MiB (Linux; `None` elsewhere).
+fn peak_memory_mib() -> Option<f64> {
+    let status = std::fs::read_to_string("/proc/self/status").ok()?;
+    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
+    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
+    Some(kb / 1024.0)
+}
+
+fn run_bench(args: BenchArgs) -> Result<i32, ConvertError> {
+    println!("| sequence | N | T | K asked/used | E_RMS | max err | CD-L1 | CD-L2 | read s | solve s | metrics s | peak MiB |");
+    println!("|---|---|---|---|---|---|---|---|---|---|---|---|");
+    let mut failed = 0;
+    for dir in &args.dirs {
+        let fps = std::fs::read(dir.join("meta.json"))
+            .ok()
+            .and_then(|b| serde_json::from_slice::<serde_json::Value>(&b).ok())
+            .and_then(|v| v["fps"].as_f64())
+            .unwrap_or(args.fps);
+        let t0 = Instant::now();
+        let mesh = match readers::read_input(
+            &dir.join("anim.pc2"),
+            &ReadOptions {
+                mesh: None,
+                fps: Some(fps),
+            },
+        ) {
+            Ok(m) => m,
+            Err(e) => {
+                eprintln!("rigmo: error: {e}");
+                failed += 1;
+                continue;
+            }
+        };
+        let read_s = t0.elapsed().as_secs_f64();
+        let opts = ConvertOptions {
+            solver: SolverConfig {
+                bones: args.bones,
+                ..SolverConfig::default()
+            },
+            chamfer_frames: args.chamfer_frames,
+        };
+        let c = match convert(&mesh, &opts, &mut |_| {}) {
+            Ok(c) => c,
+            Err(e) => {
+                eprintln!("rigmo: error: {e}");
+                failed += 1;
+                continue;
+            }
+        };
+        let m = &c.metrics;
+        let name = dir.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+        println!(
+            "| {name} | {} | {} | {}/{} | {:.4} | {:.3} | {:.3e} | {:.3e} | {:.3} | {:.3} | {:.3} | {:.0} |",
+            mesh.vertices,
+            mesh.frame_count(),
+            args.bones,
+            c.solve.bones_used,
+            m.e_rms,
+            m.max_error,
+            m.chamfer_l1,
+            m.chamfer_l2,
+            read_s,
+            c.seconds_solve,
+            c.seconds_metrics,
+            peak_memory_mib().unwrap_or(f64::NAN)
+        );
+    }
+    Ok(if failed > 0 { exit_code::INVALID_INPUT } else { exit_code::OK })
 }
 
 fn read(args: &InputArgs) -> Result<AnimatedMesh, ConvertError> {
     if let Some(f) = args.fps {
         if !(f.is_finite() && f > 0.0) {
-            return Err(ConvertError::Rig { path: args.input.clone(), source: rigmo::RigError::InvalidOption { name: "fps", reason: "must be a positive number".into() } });
+            return Err(ConvertError::Rig {
+                path: args.input.clone(),
+                source: rigmo::RigError::InvalidOption {
+                    name: "fps",
+                    reason: "must be a positive number".into(),
+                },
+            });
         }
     }
-    readers::read_input(&args.input, &ReadOptions { mesh: args.mesh.clone(), fps: args.fps })
+    readers::read_input(
+        &args.input,
+        &ReadOptions {
+            mesh: args.mesh.clone(),
+            fps: args.fps,
+        },
+    )
 }
 
 fn run_inspect(args: InspectArgs) -> Result<i32, ConvertError> {
@@ -132,7 +238,11 @@ fn run_inspect(args: InspectArgs) -> Result<i32, ConvertError> {
         let rest: Vec<glam::DVec3> = mesh.rest().iter().map(rigmo_converter::driver::to_dvec).collect();
         rigmo::geodesic::SurfaceGraph::new(&rest, &mesh.triangles, 1e-7 * (hi - lo).length()).node_count()
     };
-    let degenerate = mesh.triangles.iter().filter(|t| t[0] == t[1] || t[1] == t[2] || t[0] == t[2]).count();
+    let degenerate = mesh
+        .triangles
+        .iter()
+        .filter(|t| t[0] == t[1] || t[1] == t[2] || t[0] == t[2])
+        .count();
     let mut used = vec![false; mesh.vertices];
     for t in &mesh.triangles {
         for &v in t {
@@ -177,18 +287,31 @@ fn output_kind(path: &Path) -> Result<OutputKind, ConvertError> {
         Some("pc2") => Ok(OutputKind::Pc2),
         None => Ok(OutputKind::ObjFolder),
         Some("usda" | "usdc" | "usdz" | "usd") => Err(bad_arg(path, "USD output is not built yet; write .glb or .gltf")),
-        Some(other) => Err(bad_arg(path, &format!("unknown output extension '.{other}': use .glb, .gltf, .pc2 or a folder path"))),
+        Some(other) => Err(bad_arg(
+            path,
+            &format!("unknown output extension '.{other}': use .glb, .gltf, .pc2 or a folder path"),
+        )),
     }
 }
 
 fn bad_arg(path: &Path, reason: &str) -> ConvertError {
-    ConvertError::Rig { path: path.to_path_buf(), source: rigmo::RigError::InvalidOption { name: "output", reason: reason.to_string() } }
+    ConvertError::Rig {
+        path: path.to_path_buf(),
+        source: rigmo::RigError::InvalidOption {
+            name: "output",
+            reason: reason.to_string(),
+        },
+    }
 }
 
 fn run_convert(args: ConvertArgs) -> Result<i32, ConvertError> {
     let kinds: Vec<OutputKind> = args.outputs.iter().map(|p| output_kind(p)).collect::<Result<_, _>>()?;
     for out in &args.outputs {
-        if out.canonicalize().ok().is_some_and(|o| args.input.input.canonicalize().ok().is_some_and(|i| i == o)) {
+        if out
+            .canonicalize()
+            .ok()
+            .is_some_and(|o| args.input.input.canonicalize().ok().is_some_and(|i| i == o))
+        {
             return Err(bad_arg(out, "output would overwrite the input"));
         }
     }
@@ -214,7 +337,14 @@ fn run_convert(args: ConvertArgs) -> Result<i32, ConvertError> {
     let show = !args.quiet && std::io::stderr().is_terminal();
     let verbose = !args.quiet;
     if verbose {
-        eprintln!("rigmo: {} ({}): {} vertices, {} frames at {} fps", mesh.source.path.display(), mesh.source.format, mesh.vertices, mesh.frame_count(), mesh.fps);
+        eprintln!(
+            "rigmo: {} ({}): {} vertices, {} frames at {} fps",
+            mesh.source.path.display(),
+            mesh.source.format,
+            mesh.vertices,
+            mesh.frame_count(),
+            mesh.fps
+        );
         for w in &mesh.source.warnings {
             eprintln!("rigmo: warning: {w}");
         }
@@ -299,7 +429,10 @@ fn write_output(path: &Path, kind: OutputKind, mesh: &AnimatedMesh, c: &Converte
             Ok(bytes.len())
         }
         OutputKind::ObjFolder => {
-            std::fs::create_dir_all(path).map_err(|e| ConvertError::Write { path: path.to_path_buf(), message: e.to_string() })?;
+            std::fs::create_dir_all(path).map_err(|e| ConvertError::Write {
+                path: path.to_path_buf(),
+                message: e.to_string(),
+            })?;
             let frames = cache::reconstruct(&c.rest, &c.rig);
             let mut total = 0;
             let digits = (mesh.frame_count().max(1) as f64).log10().floor() as usize + 1;

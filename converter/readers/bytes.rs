@@ -42,6 +42,11 @@ impl<'a> ByteReader<'a> {
     }
 
     pub fn malformed(&self, offset: usize, expected: impl Into<String>, found: impl Into<String>) -> ConvertError {
-        ConvertError::Malformed { path: self.path.to_path_buf(), offset: offset as u64, expected: expected.into(), found: found.into() }
+        ConvertError::Malformed {
+            path: self.path.to_path_buf(),
+            offset: offset as u64,
+            expected: expected.into(),
+            found: found.into(),
+        }
     }
 }

@@ -6,8 +6,8 @@
 
 use crate::ir::{AnimatedMesh, SourceInfo};
 use crate::ConvertError;
-use gltf::animation::{Interpolation, Property};
 use glam::{Mat4, Quat, Vec3};
+use gltf::animation::{Interpolation, Property};
 use std::path::Path;
 
 struct Sampler {
@@ -62,7 +62,9 @@ impl Sampler {
                 let p1 = value(k + 1);
                 let out_tangent = &self.values[(3 * k + 2) * w..(3 * k + 3) * w];
                 let in_tangent = &self.values[(3 * (k + 1)) * w..(3 * (k + 1) + 1) * w];
-                (0..w).map(|c| h00 * p0[c] + h10 * dt * out_tangent[c] + h01 * p1[c] + h11 * dt * in_tangent[c]).collect()
+                (0..w)
+                    .map(|c| h00 * p0[c] + h10 * dt * out_tangent[c] + h01 * p1[c] + h11 * dt * in_tangent[c])
+                    .collect()
             }
         };
         if is_rotation && w == 4 {
@@ -82,40 +84,78 @@ pub fn read_gltf_morph(path: &Path, fps: Option<f64>) -> Result<AnimatedMesh, Co
         other => bad(format!("not a readable glTF file: {other}")),
     })?;
     let base_dir = path.parent().unwrap_or(Path::new("."));
-    let buffers = gltf::import_buffers(&gltf.document, Some(base_dir), gltf.blob.clone()).map_err(|e| bad(format!("cannot load buffers: {e}")))?;
+    let buffers =
+        gltf::import_buffers(&gltf.document, Some(base_dir), gltf.blob.clone()).map_err(|e| bad(format!("cannot load buffers: {e}")))?;
     let doc = &gltf.document;
     let get = |b: gltf::Buffer| buffers.get(b.index()).map(|d| &d.0[..]);
 
     // The first animation with a morph-weights channel, and the node it drives.
     let (anim, node_index) = doc
         .animations()
-        .find_map(|a| a.channels().find(|c| c.target().property() == Property::MorphTargetWeights).map(|c| (a.clone(), c.target().node().index())))
+        .find_map(|a| {
+            a.channels()
+                .find(|c| c.target().property() == Property::MorphTargetWeights)
+                .map(|c| (a.clone(), c.target().node().index()))
+        })
         .ok_or_else(|| bad("no animation drives morph target weights (rigmo reads morph-target animation from glTF)".into()))?;
-    let node = doc.nodes().nth(node_index).ok_or_else(|| bad("animation targets a missing node".into()))?;
-    let mesh = node.mesh().ok_or_else(|| bad(format!("node {node_index} has morph weights animated but no mesh")))?;
+    let node = doc
+        .nodes()
+        .nth(node_index)
+        .ok_or_else(|| bad("animation targets a missing node".into()))?;
+    let mesh = node
+        .mesh()
+        .ok_or_else(|| bad(format!("node {node_index} has morph weights animated but no mesh")))?;
 
     let mut samplers: Vec<(usize, Property, Sampler)> = Vec::new();
     let (mut start, mut end) = (f32::INFINITY, f32::NEG_INFINITY);
     for ch in anim.channels() {
         let reader = ch.reader(get);
-        let times: Vec<f32> = reader.read_inputs().ok_or_else(|| bad("animation sampler without input times".into()))?.collect();
-        let values: Vec<f32> = match reader.read_outputs().ok_or_else(|| bad("animation sampler without outputs".into()))? {
+        let times: Vec<f32> = reader
+            .read_inputs()
+            .ok_or_else(|| bad("animation sampler without input times".into()))?
+            .collect();
+        let values: Vec<f32> = match reader
+            .read_outputs()
+            .ok_or_else(|| bad("animation sampler without outputs".into()))?
+        {
             gltf::animation::util::ReadOutputs::Translations(it) => it.flatten().collect(),
             gltf::animation::util::ReadOutputs::Scales(it) => it.flatten().collect(),
             gltf::animation::util::ReadOutputs::Rotations(r) => r.into_f32().flatten().collect(),
             gltf::animation::util::ReadOutputs::MorphTargetWeights(w) => w.into_f32().collect(),
         };
         if times.is_empty() || times.windows(2).any(|w| !(w[1] > w[0])) || !times.iter().all(|t| t.is_finite()) {
-            return Err(bad(format!("animation channel on node {} has empty or non-increasing key times", ch.target().node().index())));
+            return Err(bad(format!(
+                "animation channel on node {} has empty or non-increasing key times",
+                ch.target().node().index()
+            )));
         }
-        let keys = times.len() * if ch.sampler().interpolation() == Interpolation::CubicSpline { 3 } else { 1 };
+        let keys = times.len()
+            * if ch.sampler().interpolation() == Interpolation::CubicSpline {
+                3
+            } else {
+                1
+            };
         if values.is_empty() || values.len() % keys != 0 {
-            return Err(bad(format!("animation channel on node {} has {} output values for {} keys", ch.target().node().index(), values.len(), times.len())));
+            return Err(bad(format!(
+                "animation channel on node {} has {} output values for {} keys",
+                ch.target().node().index(),
+                values.len(),
+                times.len()
+            )));
         }
         start = start.min(times[0]);
         end = end.max(times[times.len() - 1]);
         let width = values.len() / keys;
-        samplers.push((ch.target().node().index(), ch.target().property(), Sampler { times, values, width, interpolation: ch.sampler().interpolation() }));
+        samplers.push((
+            ch.target().node().index(),
+            ch.target().property(),
+            Sampler {
+                times,
+                values,
+                width,
+                interpolation: ch.sampler().interpolation(),
+            },
+        ));
     }
     let fps = fps.unwrap_or(super::DEFAULT_FPS);
     let frame_count = (((end - start) as f64) * fps + 1e-6).floor() as usize + 1;
@@ -132,19 +172,39 @@ pub fn read_gltf_morph(path: &Path, fps: Option<f64>) -> Result<AnimatedMesh, Co
     for prim in mesh.primitives() {
         let reader = prim.reader(get);
         let offset = base.len() as u32;
-        let pos: Vec<[f32; 3]> = reader.read_positions().ok_or_else(|| bad(format!("mesh '{}' primitive {} has no POSITION", mesh.name().unwrap_or(""), prim.index())))?.collect();
+        let pos: Vec<[f32; 3]> = reader
+            .read_positions()
+            .ok_or_else(|| {
+                bad(format!(
+                    "mesh '{}' primitive {} has no POSITION",
+                    mesh.name().unwrap_or(""),
+                    prim.index()
+                ))
+            })?
+            .collect();
         let n = pos.len();
         let idx: Vec<u32> = match reader.read_indices() {
             Some(i) => i.into_u32().collect(),
             None => (0..n as u32).collect(),
         };
         if let Some(&b) = idx.iter().find(|&&i| i as usize >= n) {
-            return Err(bad(format!("primitive {} index {b} is out of range (it has {n} vertices)", prim.index())));
+            return Err(bad(format!(
+                "primitive {} index {b} is out of range (it has {n} vertices)",
+                prim.index()
+            )));
         }
         match prim.mode() {
             gltf::mesh::Mode::Triangles => triangles.extend(idx.chunks_exact(3).map(|t| [t[0] + offset, t[1] + offset, t[2] + offset])),
-            gltf::mesh::Mode::TriangleStrip => triangles.extend(idx.windows(3).enumerate().map(|(j, t)| if j % 2 == 0 { [t[0] + offset, t[1] + offset, t[2] + offset] } else { [t[1] + offset, t[0] + offset, t[2] + offset] })),
-            gltf::mesh::Mode::TriangleFan => triangles.extend((1..idx.len().saturating_sub(1)).map(|j| [idx[0] + offset, idx[j] + offset, idx[j + 1] + offset])),
+            gltf::mesh::Mode::TriangleStrip => triangles.extend(idx.windows(3).enumerate().map(|(j, t)| {
+                if j % 2 == 0 {
+                    [t[0] + offset, t[1] + offset, t[2] + offset]
+                } else {
+                    [t[1] + offset, t[0] + offset, t[2] + offset]
+                }
+            })),
+            gltf::mesh::Mode::TriangleFan => {
+                triangles.extend((1..idx.len().saturating_sub(1)).map(|j| [idx[0] + offset, idx[j] + offset, idx[j + 1] + offset]))
+            }
             _ => {}
         }
         let mut prim_targets = reader.read_morph_targets();
@@ -154,14 +214,22 @@ pub fn read_gltf_morph(path: &Path, fps: Option<f64>) -> Result<AnimatedMesh, Co
                 _ => vec![[0.0; 3]; n],
             };
             if d.len() != n {
-                return Err(bad(format!("primitive {} morph target {j} has {} positions, expected {n}", prim.index(), d.len())));
+                return Err(bad(format!(
+                    "primitive {} morph target {j} has {} positions, expected {n}",
+                    prim.index(),
+                    d.len()
+                )));
             }
             tgt.extend(d);
         }
         base.extend(pos);
     }
     let n = base.len();
-    let default_weights: Vec<f32> = node.weights().or(mesh.weights()).map(|w| w.to_vec()).unwrap_or_else(|| vec![0.0; target_count]);
+    let default_weights: Vec<f32> = node
+        .weights()
+        .or(mesh.weights())
+        .map(|w| w.to_vec())
+        .unwrap_or_else(|| vec![0.0; target_count]);
 
     // Parent chain, root first, for the world transform.
     let mut parent = vec![None; doc.nodes().len()];

@@ -33,7 +33,11 @@ pub fn parse_mdd(bytes: &[u8], path: &Path) -> Result<MddCache, ConvertError> {
     let blender = plain + p * 12;
     let len = bytes.len() as u64;
     if len != plain && len != blender {
-        return Err(r.malformed(8, format!("{plain} bytes for {frames} frames of {points} points (or {blender} as Blender writes it)"), format!("{len} bytes")));
+        return Err(r.malformed(
+            8,
+            format!("{plain} bytes for {frames} frames of {points} points (or {blender} as Blender writes it)"),
+            format!("{len} bytes"),
+        ));
     }
     let mut times = Vec::with_capacity(frames as usize);
     for _ in 0..frames {
@@ -42,10 +46,27 @@ pub fn parse_mdd(bytes: &[u8], path: &Path) -> Result<MddCache, ConvertError> {
     let data = &bytes[r.pos..];
     let mut all = decode_floats(data, true);
     if let Some(idx) = all.iter().position(|q| !q.iter().all(|c| c.is_finite())) {
-        return Err(r.malformed(r.pos + idx * 12, "finite coordinates", format!("non-finite position at block {}, point {}", idx / points as usize, idx % points as usize)));
+        return Err(r.malformed(
+            r.pos + idx * 12,
+            "finite coordinates",
+            format!(
+                "non-finite position at block {}, point {}",
+                idx / points as usize,
+                idx % points as usize
+            ),
+        ));
     }
-    let extra_rest_block = if len == blender { Some(all.drain(..points as usize).collect()) } else { None };
-    Ok(MddCache { points: points as usize, times, frames: all, extra_rest_block })
+    let extra_rest_block = if len == blender {
+        Some(all.drain(..points as usize).collect())
+    } else {
+        None
+    };
+    Ok(MddCache {
+        points: points as usize,
+        times,
+        frames: all,
+        extra_rest_block,
+    })
 }
 
 /// Serialises in the plain layout (no extra block); `parse_mdd(write_mdd(c)) == c`.
@@ -118,7 +139,10 @@ mod tests {
         let good = write_mdd(&sample(false));
         let p = Path::new("x.mdd");
         assert!(parse_mdd(&good[..6], p).unwrap_err().to_string().contains("end of file"));
-        assert!(parse_mdd(&good[..good.len() - 1], p).unwrap_err().to_string().contains("bytes for 2 frames"));
+        assert!(parse_mdd(&good[..good.len() - 1], p)
+            .unwrap_err()
+            .to_string()
+            .contains("bytes for 2 frames"));
         let mut neg = good.clone();
         neg[0..4].copy_from_slice(&(-5i32).to_be_bytes());
         assert!(parse_mdd(&neg, p).unwrap_err().to_string().contains("positive frame count"));

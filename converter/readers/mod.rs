@@ -54,7 +54,10 @@ pub fn detect(path: &Path) -> Result<InputKind, ConvertError> {
     if head.starts_with(b"Ogawa") {
         return Ok(InputKind::Alembic);
     }
-    let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+    let ext = path
+        .extension()
+        .map(|e| e.to_string_lossy().to_ascii_lowercase())
+        .unwrap_or_default();
     match ext.as_str() {
         "pc2" => Ok(InputKind::Pc2),
         "mdd" => Ok(InputKind::Mdd),
@@ -93,11 +96,21 @@ pub fn topology_path(cache: &Path, opts: &ReadOptions) -> PathBuf {
 fn read_topology(cache: &Path, opts: &ReadOptions, points: usize) -> Result<(PathBuf, obj::ObjMesh), ConvertError> {
     let mesh_path = topology_path(cache, opts);
     if !mesh_path.exists() {
-        return Err(ConvertError::invalid(cache, format!("needs its topology: no {} (give --mesh FILE.obj)", mesh_path.display())));
+        return Err(ConvertError::invalid(
+            cache,
+            format!("needs its topology: no {} (give --mesh FILE.obj)", mesh_path.display()),
+        ));
     }
     let mesh = obj::read_obj(&mesh_path)?;
     if mesh.positions.len() != points {
-        return Err(ConvertError::invalid(cache, format!("holds {points} points, but its mesh {} has {} vertices", mesh_path.display(), mesh.positions.len())));
+        return Err(ConvertError::invalid(
+            cache,
+            format!(
+                "holds {points} points, but its mesh {} has {} vertices",
+                mesh_path.display(),
+                mesh.positions.len()
+            ),
+        ));
     }
     Ok((mesh_path, mesh))
 }
@@ -113,7 +126,12 @@ fn read_pc2_with_mesh(path: &Path, opts: &ReadOptions) -> Result<AnimatedMesh, C
         triangles: mesh.triangles,
         vertices: cache.points,
         fps: opts.fps.unwrap_or(DEFAULT_FPS),
-        source: SourceInfo { path: path.to_path_buf(), format: "pc2".into(), files: vec![path.to_path_buf(), mesh_path], ..Default::default() },
+        source: SourceInfo {
+            path: path.to_path_buf(),
+            format: "pc2".into(),
+            files: vec![path.to_path_buf(), mesh_path],
+            ..Default::default()
+        },
     })
 }
 
@@ -123,7 +141,9 @@ fn read_mdd_with_mesh(path: &Path, opts: &ReadOptions) -> Result<AnimatedMesh, C
     let (mesh_path, mesh) = read_topology(path, opts, cache.points)?;
     let mut warnings = Vec::new();
     if cache.extra_rest_block.is_some() {
-        warnings.push("file holds one more frame block than its header counts (Blender's MDD layout); the leading rest-pose block was skipped".into());
+        warnings.push(
+            "file holds one more frame block than its header counts (Blender's MDD layout); the leading rest-pose block was skipped".into(),
+        );
     }
     let fps = opts.fps.or_else(|| mdd::fps_from_times(&cache.times)).unwrap_or(DEFAULT_FPS);
     Ok(AnimatedMesh {
@@ -131,6 +151,12 @@ fn read_mdd_with_mesh(path: &Path, opts: &ReadOptions) -> Result<AnimatedMesh, C
         triangles: mesh.triangles,
         vertices: cache.points,
         fps,
-        source: SourceInfo { path: path.to_path_buf(), format: "mdd".into(), files: vec![path.to_path_buf(), mesh_path], warnings, ..Default::default() },
+        source: SourceInfo {
+            path: path.to_path_buf(),
+            format: "mdd".into(),
+            files: vec![path.to_path_buf(), mesh_path],
+            warnings,
+            ..Default::default()
+        },
     })
 }

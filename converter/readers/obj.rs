@@ -32,8 +32,12 @@ pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<ObjMesh, ConvertError> {
             Some("v") => {
                 let mut c = [0f32; 3];
                 for slot in c.iter_mut() {
-                    let tok = parts.next().ok_or_else(|| parse_err(path, lineno, "vertex needs three coordinates"))?;
-                    *slot = tok.parse::<f32>().map_err(|_| parse_err(path, lineno, &format!("'{tok}' is not a number")))?;
+                    let tok = parts
+                        .next()
+                        .ok_or_else(|| parse_err(path, lineno, "vertex needs three coordinates"))?;
+                    *slot = tok
+                        .parse::<f32>()
+                        .map_err(|_| parse_err(path, lineno, &format!("'{tok}' is not a number")))?;
                     if !slot.is_finite() {
                         return Err(parse_err(path, lineno, &format!("non-finite coordinate '{tok}'")));
                     }
@@ -44,7 +48,9 @@ pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<ObjMesh, ConvertError> {
                 let mut idx = Vec::new();
                 for tok in parts {
                     let first = tok.split('/').next().unwrap_or("");
-                    let v: i64 = first.parse().map_err(|_| parse_err(path, lineno, &format!("'{tok}' is not a face index")))?;
+                    let v: i64 = first
+                        .parse()
+                        .map_err(|_| parse_err(path, lineno, &format!("'{tok}' is not a face index")))?;
                     idx.push(v);
                 }
                 if idx.len() < 3 {
@@ -74,7 +80,11 @@ pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<ObjMesh, ConvertError> {
 }
 
 fn parse_err(path: &Path, lineno: usize, message: &str) -> ConvertError {
-    ConvertError::Parse { path: path.to_path_buf(), line: lineno + 1, message: message.to_string() }
+    ConvertError::Parse {
+        path: path.to_path_buf(),
+        line: lineno + 1,
+        message: message.to_string(),
+    }
 }
 
 #[cfg(test)]

@@ -11,7 +11,10 @@ use std::path::{Path, PathBuf};
 pub fn frame_files(dir: &Path) -> Result<Vec<PathBuf>, ConvertError> {
     let mut files = Vec::new();
     for entry in walkdir::WalkDir::new(dir).min_depth(1).max_depth(1) {
-        let entry = entry.map_err(|e| ConvertError::Io { path: dir.to_path_buf(), source: e.into() })?;
+        let entry = entry.map_err(|e| ConvertError::Io {
+            path: dir.to_path_buf(),
+            source: e.into(),
+        })?;
         let p = entry.path();
         if entry.file_type().is_file() && p.extension().is_some_and(|e| e.eq_ignore_ascii_case("obj")) {
             files.push(p.to_path_buf());
@@ -36,11 +39,31 @@ pub fn read_obj_folder(dir: &Path, fps: f64) -> Result<AnimatedMesh, ConvertErro
     for f in &files[1..] {
         let m = read_obj(f)?;
         if m.positions.len() != n {
-            return Err(ConvertError::invalid(f, format!("has {} vertices, but the first frame {} has {n}", m.positions.len(), files[0].display())));
+            return Err(ConvertError::invalid(
+                f,
+                format!(
+                    "has {} vertices, but the first frame {} has {n}",
+                    m.positions.len(),
+                    files[0].display()
+                ),
+            ));
         }
         if m.triangles != first.triangles {
-            let at = m.triangles.iter().zip(&first.triangles).position(|(a, b)| a != b).unwrap_or(m.triangles.len().min(first.triangles.len()));
-            return Err(ConvertError::invalid(f, format!("face list differs from the first frame {} at triangle {at} ({} vs {} triangles)", files[0].display(), m.triangles.len(), first.triangles.len())));
+            let at = m
+                .triangles
+                .iter()
+                .zip(&first.triangles)
+                .position(|(a, b)| a != b)
+                .unwrap_or(m.triangles.len().min(first.triangles.len()));
+            return Err(ConvertError::invalid(
+                f,
+                format!(
+                    "face list differs from the first frame {} at triangle {at} ({} vs {} triangles)",
+                    files[0].display(),
+                    m.triangles.len(),
+                    first.triangles.len()
+                ),
+            ));
         }
         frames.extend_from_slice(&m.positions);
     }
@@ -49,7 +72,12 @@ pub fn read_obj_folder(dir: &Path, fps: f64) -> Result<AnimatedMesh, ConvertErro
         triangles: first.triangles,
         vertices: n,
         fps,
-        source: SourceInfo { path: dir.to_path_buf(), format: "obj-folder".into(), files, ..Default::default() },
+        source: SourceInfo {
+            path: dir.to_path_buf(),
+            format: "obj-folder".into(),
+            files,
+            ..Default::default()
+        },
     })
 }
 

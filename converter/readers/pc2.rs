@@ -48,9 +48,22 @@ pub fn parse_pc2(bytes: &[u8], path: &Path) -> Result<PointCache, ConvertError> 
     }
     let frames = decode_floats(&bytes[HEADER_BYTES..], false);
     if let Some(idx) = frames.iter().position(|p| !p.iter().all(|c| c.is_finite())) {
-        return Err(r.malformed(HEADER_BYTES + idx * 12, "finite coordinates", format!("non-finite position at sample {}, point {}", idx / points as usize, idx % points as usize)));
+        return Err(r.malformed(
+            HEADER_BYTES + idx * 12,
+            "finite coordinates",
+            format!(
+                "non-finite position at sample {}, point {}",
+                idx / points as usize,
+                idx % points as usize
+            ),
+        ));
     }
-    Ok(PointCache { points: points as usize, frames, start_frame, sample_rate })
+    Ok(PointCache {
+        points: points as usize,
+        frames,
+        start_frame,
+        sample_rate,
+    })
 }
 
 /// Serialises a cache; `parse_pc2(write_pc2(c)) == c` byte for byte.
@@ -93,7 +106,12 @@ mod tests {
     use super::*;
 
     fn sample() -> PointCache {
-        PointCache { points: 2, frames: vec![[0.0, 1.0, 2.0], [3.0, 4.0, 5.0], [6.0, 7.0, 8.0], [9.0, 10.0, 11.5]], start_frame: 0.0, sample_rate: 1.0 }
+        PointCache {
+            points: 2,
+            frames: vec![[0.0, 1.0, 2.0], [3.0, 4.0, 5.0], [6.0, 7.0, 8.0], [9.0, 10.0, 11.5]],
+            start_frame: 0.0,
+            sample_rate: 1.0,
+        }
     }
 
     #[test]
@@ -112,7 +130,10 @@ mod tests {
         bad_magic[0] = b'X';
         assert!(parse_pc2(&bad_magic, p).unwrap_err().to_string().contains("magic"));
         assert!(parse_pc2(&good[..20], p).unwrap_err().to_string().contains("end of file"));
-        assert!(parse_pc2(&good[..good.len() - 4], p).unwrap_err().to_string().contains("bytes for 2 samples"));
+        assert!(parse_pc2(&good[..good.len() - 4], p)
+            .unwrap_err()
+            .to_string()
+            .contains("bytes for 2 samples"));
         let mut huge = good.clone();
         huge[16..20].copy_from_slice(&i32::MAX.to_le_bytes());
         assert!(parse_pc2(&huge, p).is_err());

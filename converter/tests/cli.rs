@@ -27,11 +27,28 @@ fn converts_to_every_output_kind_and_reports() {
     let out = rigmo()
         .args(["convert", fox().to_str().unwrap(), "--bones", "4", "-q", "--report"])
         .arg(d.join("r.json"))
-        .args(["-o", d.join("a.glb").to_str().unwrap(), "-o", d.join("b.gltf").to_str().unwrap(), "-o", d.join("c.pc2").to_str().unwrap(), "-o", d.join("frames").to_str().unwrap()])
+        .args([
+            "-o",
+            d.join("a.glb").to_str().unwrap(),
+            "-o",
+            d.join("b.gltf").to_str().unwrap(),
+            "-o",
+            d.join("c.pc2").to_str().unwrap(),
+            "-o",
+            d.join("frames").to_str().unwrap(),
+        ])
         .output()
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
-    for f in ["a.glb", "b.gltf", "b.bin", "c.pc2", "frames/frame_00.obj", "frames/frame_61.obj", "r.json"] {
+    for f in [
+        "a.glb",
+        "b.gltf",
+        "b.bin",
+        "c.pc2",
+        "frames/frame_00.obj",
+        "frames/frame_61.obj",
+        "r.json",
+    ] {
         assert!(d.join(f).is_file(), "{f} missing");
     }
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("r.json")).unwrap()).unwrap();
@@ -43,14 +60,20 @@ fn converts_to_every_output_kind_and_reports() {
     let info: serde_json::Value = serde_json::from_slice(&back.stdout).unwrap();
     assert_eq!(info["frames"], 62);
     // Nothing temporary is left behind.
-    assert!(std::fs::read_dir(&d).unwrap().all(|e| !e.unwrap().file_name().to_string_lossy().contains(".tmp-")));
+    assert!(std::fs::read_dir(&d)
+        .unwrap()
+        .all(|e| !e.unwrap().file_name().to_string_lossy().contains(".tmp-")));
 }
 
 #[test]
 fn same_input_gives_identical_bytes_whatever_the_threads() {
     let d = tmp("det");
     for (name, threads) in [("one.glb", "1"), ("two.glb", "2")] {
-        let st = rigmo().args(["convert", fox().to_str().unwrap(), "-q", "--threads", threads, "-o"]).arg(d.join(name)).status().unwrap();
+        let st = rigmo()
+            .args(["convert", fox().to_str().unwrap(), "-q", "--threads", threads, "-o"])
+            .arg(d.join(name))
+            .status()
+            .unwrap();
         assert!(st.success());
     }
     assert_eq!(std::fs::read(d.join("one.glb")).unwrap(), std::fs::read(d.join("two.glb")).unwrap());
@@ -67,8 +90,14 @@ fn exit_codes_are_documented_ones() {
     let out = out.to_str().unwrap();
     // 2: bad arguments.
     assert_eq!(exit_code(&["convert"]), 2);
-    assert_eq!(exit_code(&["convert", fox().to_str().unwrap(), "-o", d.join("x.abc").to_str().unwrap()]), 2);
-    assert_eq!(exit_code(&["convert", fox().to_str().unwrap(), "--max-influences", "9", "-o", out]), 2);
+    assert_eq!(
+        exit_code(&["convert", fox().to_str().unwrap(), "-o", d.join("x.abc").to_str().unwrap()]),
+        2
+    );
+    assert_eq!(
+        exit_code(&["convert", fox().to_str().unwrap(), "--max-influences", "9", "-o", out]),
+        2
+    );
     assert_eq!(exit_code(&["convert", fox().to_str().unwrap(), "--bones", "0", "-o", out]), 2);
     // 3: unreadable input.
     assert_eq!(exit_code(&["convert", "/nonexistent/a.pc2", "-o", out]), 3);
@@ -88,7 +117,10 @@ fn exit_codes_are_documented_ones() {
     // A failed run leaves no output.
     assert!(!Path::new(out).exists());
     // 5: output folder cannot be created.
-    assert_eq!(exit_code(&["convert", fox().to_str().unwrap(), "-q", "-o", "/proc/rigmo-cannot/x.glb"]), 5);
+    assert_eq!(
+        exit_code(&["convert", fox().to_str().unwrap(), "-q", "-o", "/proc/rigmo-cannot/x.glb"]),
+        5
+    );
 }
 
 #[test]

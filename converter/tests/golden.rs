@@ -25,19 +25,46 @@ struct Expected {
 fn run_case(name: &str) -> anyhow::Result<()> {
     let dir = golden_dir().join(name);
     let exp: Expected = serde_json::from_slice(&std::fs::read(dir.join("expected.json"))?)?;
-    let mesh = read_input(&dir.join(&exp.input), &ReadOptions { mesh: None, fps: Some(exp.fps) })?;
+    let mesh = read_input(
+        &dir.join(&exp.input),
+        &ReadOptions {
+            mesh: None,
+            fps: Some(exp.fps),
+        },
+    )?;
     assert_eq!(mesh.vertices, exp.vertices, "{name}: N");
     assert_eq!(mesh.frame_count(), exp.frames, "{name}: T");
     if let Some(truth) = &exp.truth {
         // The reader must reproduce the independently baked positions.
-        let t = read_input(&dir.join(truth), &ReadOptions { mesh: None, fps: Some(exp.fps) })?;
+        let t = read_input(
+            &dir.join(truth),
+            &ReadOptions {
+                mesh: None,
+                fps: Some(exp.fps),
+            },
+        )?;
         assert_eq!(t.frames.len(), mesh.frames.len(), "{name}: truth size");
-        let worst = t.frames.iter().zip(&mesh.frames).map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).abs()).fold(0f32, f32::max)).fold(0f32, f32::max);
+        let worst = t
+            .frames
+            .iter()
+            .zip(&mesh.frames)
+            .map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).abs()).fold(0f32, f32::max))
+            .fold(0f32, f32::max);
         assert!(worst < 1e-4, "{name}: reader differs from truth by {worst}");
     }
-    let opts = ConvertOptions { solver: rigmo::SolverConfig { bones: exp.bones, ..Default::default() }, ..Default::default() };
+    let opts = ConvertOptions {
+        solver: rigmo::SolverConfig {
+            bones: exp.bones,
+            ..Default::default()
+        },
+        ..Default::default()
+    };
     let c = convert(&mesh, &opts, &mut |_| {})?;
-    assert!(c.solve.bones_used >= exp.min_bones_used, "{name}: {} bones used", c.solve.bones_used);
+    assert!(
+        c.solve.bones_used >= exp.min_bones_used,
+        "{name}: {} bones used",
+        c.solve.bones_used
+    );
     assert!(c.solve.bones_used <= exp.bones);
     let glb = write_glb(&mesh, &c.rest, &c.rig, &GltfOptions::default());
     let frames = evaluate_glb(&glb)?;
@@ -45,7 +72,11 @@ fn run_case(name: &str) -> anyhow::Result<()> {
     let e = e_rms(&mesh.frames, mesh.vertices, &frames);
     assert!(e <= exp.max_e_rms, "{name}: E_RMS of the written glb {e} > {}", exp.max_e_rms);
     // The file and the in-memory rig agree to float precision.
-    assert!((e - c.metrics.e_rms).abs() < 0.01 + 0.01 * e, "{name}: file {e} vs rig {}", c.metrics.e_rms);
+    assert!(
+        (e - c.metrics.e_rms).abs() < 0.01 + 0.01 * e,
+        "{name}: file {e} vs rig {}",
+        c.metrics.e_rms
+    );
     Ok(())
 }
 
@@ -71,7 +102,12 @@ fn golden_morphcube() -> anyhow::Result<()> {
 
 #[test]
 fn every_golden_folder_has_a_test() {
-    let mut names: Vec<String> = std::fs::read_dir(golden_dir()).unwrap().filter_map(|e| e.ok()).filter(|e| e.path().is_dir()).map(|e| e.file_name().to_string_lossy().into_owned()).collect();
+    let mut names: Vec<String> = std::fs::read_dir(golden_dir())
+        .unwrap()
+        .filter_map(|e| e.ok())
+        .filter(|e| e.path().is_dir())
+        .map(|e| e.file_name().to_string_lossy().into_owned())
+        .collect();
     names.sort();
     assert_eq!(names, ["flag_md2", "fox_walk", "morphcube", "riggedsimple"]);
 }

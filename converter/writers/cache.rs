@@ -8,11 +8,18 @@ use std::fmt::Write;
 
 /// [T, N] skinned positions of every frame.
 pub fn reconstruct(rest: &[DVec3], rig: &Rig) -> Vec<[f32; 3]> {
-    (0..rig.frame_count()).flat_map(|t| rig.deform(rest, t).into_iter().map(|p| [p.x as f32, p.y as f32, p.z as f32])).collect()
+    (0..rig.frame_count())
+        .flat_map(|t| rig.deform(rest, t).into_iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]))
+        .collect()
 }
 
 pub fn pc2_bytes(points: usize, frames: Vec<[f32; 3]>) -> Vec<u8> {
-    write_pc2(&PointCache { points, frames, start_frame: 0.0, sample_rate: 1.0 })
+    write_pc2(&PointCache {
+        points,
+        frames,
+        start_frame: 0.0,
+        sample_rate: 1.0,
+    })
 }
 
 /// One OBJ frame: `v` lines then 1-based `f` lines, shortest round-trip floats.

@@ -54,7 +54,15 @@ impl Builder {
         self.views.len() - 1
     }
 
-    fn accessor(&mut self, view: usize, component: u32, count: usize, kind: &str, normalized: bool, min_max: Option<(Vec<f32>, Vec<f32>)>) -> usize {
+    fn accessor(
+        &mut self,
+        view: usize,
+        component: u32,
+        count: usize,
+        kind: &str,
+        normalized: bool,
+        min_max: Option<(Vec<f32>, Vec<f32>)>,
+    ) -> usize {
         let mut a = json!({"bufferView": view, "componentType": component, "count": count, "type": kind});
         if normalized {
             a["normalized"] = json!(true);
@@ -122,7 +130,14 @@ pub fn quantize_weights(weights: &[f64; 4], scale: u32) -> [u32; 4] {
         *o = (w.max(0.0) * scale as f64).round() as u32;
     }
     let sum: i64 = q.iter().map(|v| *v as i64).sum();
-    let largest = (0..4).max_by(|&a, &b| weights[a].partial_cmp(&weights[b]).unwrap_or(std::cmp::Ordering::Equal).then(b.cmp(&a))).unwrap();
+    let largest = (0..4)
+        .max_by(|&a, &b| {
+            weights[a]
+                .partial_cmp(&weights[b])
+                .unwrap_or(std::cmp::Ordering::Equal)
+                .then(b.cmp(&a))
+        })
+        .unwrap();
     q[largest] = (q[largest] as i64 + scale as i64 - sum).max(0) as u32;
     q
 }
@@ -196,7 +211,18 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
     let jv = b.view(&joint_bytes, Some(ARRAY_BUFFER));
     let joints_acc = b.accessor(jv, if joints_u16 { UNSIGNED_SHORT } else { UNSIGNED_BYTE }, n, "VEC4", false, None);
     let wv = b.view(&weight_bytes, Some(ARRAY_BUFFER));
-    let weights_acc = b.accessor(wv, if opts.weights == WeightEncoding::U16 { UNSIGNED_SHORT } else { UNSIGNED_BYTE }, n, "VEC4", true, None);
+    let weights_acc = b.accessor(
+        wv,
+        if opts.weights == WeightEncoding::U16 {
+            UNSIGNED_SHORT
+        } else {
+            UNSIGNED_BYTE
+        },
+        n,
+        "VEC4",
+        true,
+        None,
+    );
     let mut primitive = json!({
         "attributes": {"POSITION": pos_acc, "NORMAL": nrm_acc, "JOINTS_0": joints_acc, "WEIGHTS_0": weights_acc},
     });
@@ -204,9 +230,15 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
         primitive["mode"] = json!(0);
     } else {
         let (bytes, component): (Vec<u8>, u32) = if n < 65535 {
-            (mesh.triangles.iter().flatten().flat_map(|&i| (i as u16).to_le_bytes()).collect(), UNSIGNED_SHORT)
+            (
+                mesh.triangles.iter().flatten().flat_map(|&i| (i as u16).to_le_bytes()).collect(),
+                UNSIGNED_SHORT,
+            )
         } else {
-            (mesh.triangles.iter().flatten().flat_map(|&i| i.to_le_bytes()).collect(), UNSIGNED_INT)
+            (
+                mesh.triangles.iter().flatten().flat_map(|&i| i.to_le_bytes()).collect(),
+                UNSIGNED_INT,
+            )
         };
         let iv = b.view(&bytes, Some(ELEMENT_ARRAY_BUFFER));
         primitive["indices"] = json!(b.accessor(iv, component, mesh.triangles.len() * 3, "SCALAR", false, None));
@@ -314,7 +346,11 @@ mod tests {
 
     #[test]
     fn quantized_weights_sum_exactly() {
-        for w in [[1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0, 0.0], [0.5, 0.25, 0.125, 0.125], [0.9999, 0.0001, 0.0, 0.0]] {
+        for w in [
+            [1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0, 0.0],
+            [0.5, 0.25, 0.125, 0.125],
+            [0.9999, 0.0001, 0.0, 0.0],
+        ] {
             for scale in [255, 65535] {
                 let q = quantize_weights(&w, scale);
                 assert_eq!(q.iter().sum::<u32>(), scale, "{w:?}");

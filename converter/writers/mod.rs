@@ -10,9 +10,15 @@ use std::path::Path;
 
 /// Writes `bytes` to `path` via `path.tmp-<pid>` + rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ConvertError> {
-    let err = |e: std::io::Error| ConvertError::Write { path: path.to_path_buf(), message: e.to_string() };
+    let err = |e: std::io::Error| ConvertError::Write {
+        path: path.to_path_buf(),
+        message: e.to_string(),
+    };
     let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
-    let name = path.file_name().ok_or_else(|| ConvertError::Write { path: path.to_path_buf(), message: "not a file name".into() })?;
+    let name = path.file_name().ok_or_else(|| ConvertError::Write {
+        path: path.to_path_buf(),
+        message: "not a file name".into(),
+    })?;
     let tmp = dir.join(format!(".{}.tmp-{}", name.to_string_lossy(), std::process::id()));
     let result = (|| {
         let mut f = std::fs::File::create(&tmp)?;

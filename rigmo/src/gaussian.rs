@@ -67,7 +67,11 @@ impl GaussianBone {
         let rot = DQuat::from_mat3(&DMat3::from_cols(x.normalize(), y, z)).normalize();
         let rot = if rot.w < 0.0 { -rot } else { rot };
         let scale = DVec3::new(vals[0].max(0.0).sqrt(), vals[1].max(0.0).sqrt(), vals[2].max(0.0).sqrt()).max(DVec3::splat(min_scale));
-        Some(GaussianBone { center: mean, scale, rotation: rot })
+        Some(GaussianBone {
+            center: mean,
+            scale,
+            rotation: rot,
+        })
     }
 }
 
@@ -101,10 +105,21 @@ mod tests {
     #[test]
     fn weights_follow_the_nearer_bone() {
         let bones = [
-            GaussianBone { center: DVec3::ZERO, scale: DVec3::splat(1.0), rotation: DQuat::IDENTITY },
-            GaussianBone { center: DVec3::new(10.0, 0.0, 0.0), scale: DVec3::splat(1.0), rotation: DQuat::IDENTITY },
+            GaussianBone {
+                center: DVec3::ZERO,
+                scale: DVec3::splat(1.0),
+                rotation: DQuat::IDENTITY,
+            },
+            GaussianBone {
+                center: DVec3::new(10.0, 0.0, 0.0),
+                scale: DVec3::splat(1.0),
+                rotation: DQuat::IDENTITY,
+            },
         ];
-        let w = gaussian_weights(&[DVec3::new(1.0, 0.0, 0.0), DVec3::new(5.0, 0.0, 0.0), DVec3::new(1000.0, 0.0, 0.0)], &bones);
+        let w = gaussian_weights(
+            &[DVec3::new(1.0, 0.0, 0.0), DVec3::new(5.0, 0.0, 0.0), DVec3::new(1000.0, 0.0, 0.0)],
+            &bones,
+        );
         assert!(w[0] > 0.99);
         assert!((w[2] - 0.5).abs() < 1e-12);
         assert!(w[5] > 0.999, "far vertices still normalise: {:?}", &w[4..]);
@@ -113,7 +128,11 @@ mod tests {
     #[test]
     fn anisotropy_uses_rotation_transpose() {
         // A bone long along world y (local x rotated by +90° about z).
-        let bone = GaussianBone { center: DVec3::ZERO, scale: DVec3::new(10.0, 1.0, 1.0), rotation: DQuat::from_rotation_z(std::f64::consts::FRAC_PI_2) };
+        let bone = GaussianBone {
+            center: DVec3::ZERO,
+            scale: DVec3::new(10.0, 1.0, 1.0),
+            rotation: DQuat::from_rotation_z(std::f64::consts::FRAC_PI_2),
+        };
         let along = bone.log_density(DVec3::new(0.0, 5.0, 0.0));
         let across = bone.log_density(DVec3::new(5.0, 0.0, 0.0));
         assert!((along + 0.125).abs() < 1e-12);
@@ -122,10 +141,12 @@ mod tests {
 
     #[test]
     fn fit_recovers_moments() {
-        let pts: Vec<DVec3> = (0..200).map(|i| {
-            let a = i as f64 * 0.37;
-            DVec3::new(3.0 * a.sin(), 0.5 * (1.3 * a).cos(), 0.1 * (0.7 * a).sin()) + DVec3::new(1.0, 2.0, 3.0)
-        }).collect();
+        let pts: Vec<DVec3> = (0..200)
+            .map(|i| {
+                let a = i as f64 * 0.37;
+                DVec3::new(3.0 * a.sin(), 0.5 * (1.3 * a).cos(), 0.1 * (0.7 * a).sin()) + DVec3::new(1.0, 2.0, 3.0)
+            })
+            .collect();
         let w = vec![1.0; pts.len()];
         let b = GaussianBone::fit(&pts, &w, 1e-6).unwrap();
         assert!((b.center - DVec3::new(1.0, 2.0, 3.0)).length() < 0.1);

@@ -65,8 +65,16 @@ impl SurfaceGraph {
         for n in 0..nodes {
             offsets[n + 1] += offsets[n];
         }
-        let neighbours = edges.iter().map(|&(a, b)| (b, (node_pos[a as usize] - node_pos[b as usize]).length())).collect();
-        SurfaceGraph { node_of, offsets, neighbours, nodes }
+        let neighbours = edges
+            .iter()
+            .map(|&(a, b)| (b, (node_pos[a as usize] - node_pos[b as usize]).length()))
+            .collect();
+        SurfaceGraph {
+            node_of,
+            offsets,
+            neighbours,
+            nodes,
+        }
     }
 
     pub fn node_count(&self) -> usize {

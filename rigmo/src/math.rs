@@ -21,18 +21,27 @@ impl Default for Rigid {
 }
 
 impl Rigid {
-    pub const IDENTITY: Rigid = Rigid { rot: DMat3::IDENTITY, trans: DVec3::ZERO };
+    pub const IDENTITY: Rigid = Rigid {
+        rot: DMat3::IDENTITY,
+        trans: DVec3::ZERO,
+    };
 
     pub fn new(rot: DMat3, trans: DVec3) -> Self {
         Self { rot, trans }
     }
 
     pub fn from_quat_trans(q: DQuat, t: DVec3) -> Self {
-        Self { rot: DMat3::from_quat(q.normalize()), trans: t }
+        Self {
+            rot: DMat3::from_quat(q.normalize()),
+            trans: t,
+        }
     }
 
     pub fn translation(t: DVec3) -> Self {
-        Self { rot: DMat3::IDENTITY, trans: t }
+        Self {
+            rot: DMat3::IDENTITY,
+            trans: t,
+        }
     }
 
     #[inline]
@@ -42,12 +51,18 @@ impl Rigid {
 
     /// `self ∘ other`: apply `other` first.
     pub fn compose(&self, other: &Rigid) -> Rigid {
-        Rigid { rot: self.rot * other.rot, trans: self.rot * other.trans + self.trans }
+        Rigid {
+            rot: self.rot * other.rot,
+            trans: self.rot * other.trans + self.trans,
+        }
     }
 
     pub fn inverse(&self) -> Rigid {
         let rt = self.rot.transpose();
-        Rigid { rot: rt, trans: -(rt * self.trans) }
+        Rigid {
+            rot: rt,
+            trans: -(rt * self.trans),
+        }
     }
 
     /// Unit quaternion of the rotation part (re-orthonormalised through Horn's eigen step
@@ -61,8 +76,8 @@ impl Rigid {
         let r = self.rot;
         let t = self.trans;
         [
-            r.x_axis.x, r.x_axis.y, r.x_axis.z, 0.0, r.y_axis.x, r.y_axis.y, r.y_axis.z, 0.0,
-            r.z_axis.x, r.z_axis.y, r.z_axis.z, 0.0, t.x, t.y, t.z, 1.0,
+            r.x_axis.x, r.x_axis.y, r.x_axis.z, 0.0, r.y_axis.x, r.y_axis.y, r.y_axis.z, 0.0, r.z_axis.x, r.z_axis.y, r.z_axis.z, 0.0, t.x,
+            t.y, t.z, 1.0,
         ]
     }
 }
@@ -218,7 +233,10 @@ impl ProcrustesSums {
         }
         let q = horn_rotation(&s);
         let rot = DMat3::from_quat(q);
-        Some(Rigid { rot, trans: ybar - rot * pbar })
+        Some(Rigid {
+            rot,
+            trans: ybar - rot * pbar,
+        })
     }
 }
 

@@ -37,7 +37,12 @@ pub struct ErrorAccumulator {
 impl ErrorAccumulator {
     pub fn new(first_frame: &[DVec3]) -> Self {
         let (lo, hi) = bbox(first_frame);
-        Self { diag: (hi - lo).length(), sum_sq: 0.0, max_sq: 0.0, count: 0 }
+        Self {
+            diag: (hi - lo).length(),
+            sum_sq: 0.0,
+            max_sq: 0.0,
+            count: 0,
+        }
     }
 
     pub fn add_frame(&mut self, truth: &[DVec3], recon: &[DVec3]) {
@@ -109,7 +114,10 @@ impl KdTree {
     pub fn new(points: &[DVec3]) -> KdTree {
         let mut order: Vec<u32> = (0..points.len() as u32).collect();
         build(points, &mut order, 0);
-        KdTree { points: points.to_vec(), order }
+        KdTree {
+            points: points.to_vec(),
+            order,
+        }
     }
 
     /// Squared distance to the nearest point (∞ for an empty tree).
@@ -131,7 +139,11 @@ impl KdTree {
         }
         let axis = depth % 3;
         let diff = q[axis] - p[axis];
-        let (near, far) = if diff < 0.0 { ((lo, mid), (mid + 1, hi)) } else { ((mid + 1, hi), (lo, mid)) };
+        let (near, far) = if diff < 0.0 {
+            ((lo, mid), (mid + 1, hi))
+        } else {
+            ((mid + 1, hi), (lo, mid))
+        };
         self.search(q, near.0, near.1, depth + 1, best);
         if diff * diff < *best {
             self.search(q, far.0, far.1, depth + 1, best);
@@ -146,7 +158,10 @@ fn build(points: &[DVec3], order: &mut [u32], depth: usize) {
     let axis = depth % 3;
     let mid = order.len() / 2;
     order.select_nth_unstable_by(mid, |&a, &b| {
-        points[a as usize][axis].partial_cmp(&points[b as usize][axis]).unwrap_or(std::cmp::Ordering::Equal).then(a.cmp(&b))
+        points[a as usize][axis]
+            .partial_cmp(&points[b as usize][axis])
+            .unwrap_or(std::cmp::Ordering::Equal)
+            .then(a.cmp(&b))
     });
     let (left, right) = order.split_at_mut(mid);
     build(points, left, depth + 1);
@@ -159,10 +174,12 @@ mod tests {
 
     #[test]
     fn kd_tree_matches_brute_force() {
-        let pts: Vec<DVec3> = (0..500).map(|i| {
-            let f = i as f64;
-            DVec3::new((f * 0.91).sin(), (f * 1.7).cos(), (f * 0.13).sin() * 2.0)
-        }).collect();
+        let pts: Vec<DVec3> = (0..500)
+            .map(|i| {
+                let f = i as f64;
+                DVec3::new((f * 0.91).sin(), (f * 1.7).cos(), (f * 0.13).sin() * 2.0)
+            })
+            .collect();
         let tree = KdTree::new(&pts);
         for j in 0..50 {
             let q = DVec3::new(j as f64 * 0.05 - 1.0, 0.3, -0.2);

@@ -42,7 +42,12 @@ impl Rig {
             .enumerate()
             .map(|(idx, m)| root[idx / k.max(1)].inverse().compose(m))
             .collect();
-        Rig { bones, influences, root, local }
+        Rig {
+            bones,
+            influences,
+            root,
+            local,
+        }
     }
 
     /// Skinned positions of frame `t`: [N].

@@ -25,7 +25,11 @@ impl Influences {
 
     /// Non-zero slots.
     pub fn iter(&self) -> impl Iterator<Item = (u32, f64)> + '_ {
-        self.bones.iter().copied().zip(self.weights.iter().copied()).filter(|(_, w)| *w > 0.0)
+        self.bones
+            .iter()
+            .copied()
+            .zip(self.weights.iter().copied())
+            .filter(|(_, w)| *w > 0.0)
     }
 
     pub fn count(&self) -> usize {
@@ -115,7 +119,10 @@ mod tests {
         let mut inf = Influences::default();
         inf.bones = [0, 1, 0, 0];
         inf.weights = [0.25, 0.75, 0.0, 0.0];
-        let t = [Rigid::translation(DVec3::new(0.0, 4.0, 0.0)), Rigid::from_quat_trans(DQuat::from_rotation_z(std::f64::consts::FRAC_PI_2), DVec3::ZERO)];
+        let t = [
+            Rigid::translation(DVec3::new(0.0, 4.0, 0.0)),
+            Rigid::from_quat_trans(DQuat::from_rotation_z(std::f64::consts::FRAC_PI_2), DVec3::ZERO),
+        ];
         let out = skin_points_lbs(&rest, &[inf], &t);
         let expect = 0.25 * DVec3::new(1.0, 4.0, 0.0) + 0.75 * DVec3::new(0.0, 1.0, 0.0);
         assert!((out[0] - expect).length() < 1e-12);

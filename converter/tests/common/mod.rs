@@ -14,7 +14,10 @@ pub fn golden_dir() -> PathBuf {
 pub fn evaluate_glb(bytes: &[u8]) -> anyhow::Result<Vec<Vec<[f64; 3]>>> {
     let (doc, buffers, _) = gltf::import_slice(bytes)?;
     let get = |b: gltf::Buffer| buffers.get(b.index()).map(|d| &d.0[..]);
-    let node = doc.nodes().find(|n| n.skin().is_some() && n.mesh().is_some()).ok_or_else(|| anyhow::anyhow!("no skinned mesh node"))?;
+    let node = doc
+        .nodes()
+        .find(|n| n.skin().is_some() && n.mesh().is_some())
+        .ok_or_else(|| anyhow::anyhow!("no skinned mesh node"))?;
     let skin = node.skin().unwrap();
     let mesh = node.mesh().unwrap();
     let mut positions = Vec::new();
@@ -26,7 +29,12 @@ pub fn evaluate_glb(bytes: &[u8]) -> anyhow::Result<Vec<Vec<[f64; 3]>>> {
         joints.extend(r.read_joints(0).unwrap().into_u16());
         weights.extend(r.read_weights(0).unwrap().into_f32());
     }
-    let ibm: Vec<Mat4> = skin.reader(get).read_inverse_bind_matrices().unwrap().map(|m| Mat4::from_cols_array_2d(&m)).collect();
+    let ibm: Vec<Mat4> = skin
+        .reader(get)
+        .read_inverse_bind_matrices()
+        .unwrap()
+        .map(|m| Mat4::from_cols_array_2d(&m))
+        .collect();
     let anim = doc.animations().next().ok_or_else(|| anyhow::anyhow!("no animation"))?;
     let node_count = doc.nodes().len();
     let mut tracks: Vec<(Option<Vec<[f32; 3]>>, Option<Vec<[f32; 4]>>)> = vec![(None, None); node_count];

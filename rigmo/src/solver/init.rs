@@ -42,7 +42,12 @@ pub fn cluster(seq: &Sequence, samples: &[usize], k: usize, seed: u64, progress:
             size[labels[i] as usize] += 1;
         }
         let mut order: Vec<usize> = (0..kc).collect();
-        order.sort_by(|&a, &b| cluster_err[b].partial_cmp(&cluster_err[a]).unwrap_or(Ordering::Equal).then(a.cmp(&b)));
+        order.sort_by(|&a, &b| {
+            cluster_err[b]
+                .partial_cmp(&cluster_err[a])
+                .unwrap_or(Ordering::Equal)
+                .then(a.cmp(&b))
+        });
         let target = (2 * kc).min(k);
         let mut next = kc;
         for c in order {
@@ -73,7 +78,9 @@ fn fit(seq: &Sequence, samples: &[usize], labels: &[u32], kc: usize) -> Vec<Rigi
             for (i, &l) in labels.iter().enumerate() {
                 sums[l as usize].add(1.0, seq.rest[i], seq.pos(t, i));
             }
-            sums.into_iter().map(|s| s.solve(&glam::DMat3::IDENTITY).unwrap_or_default()).collect::<Vec<_>>()
+            sums.into_iter()
+                .map(|s| s.solve(&glam::DMat3::IDENTITY).unwrap_or_default())
+                .collect::<Vec<_>>()
         })
         .collect()
 }
@@ -88,7 +95,10 @@ fn trajectory_error(seq: &Sequence, samples: &[usize], motions: &[Rigid], kc: us
 }
 
 fn vertex_errors(seq: &Sequence, samples: &[usize], motions: &[Rigid], kc: usize, labels: &[u32]) -> Vec<f64> {
-    (0..seq.vertices).into_par_iter().map(|i| trajectory_error(seq, samples, motions, kc, labels[i] as usize, i)).collect()
+    (0..seq.vertices)
+        .into_par_iter()
+        .map(|i| trajectory_error(seq, samples, motions, kc, labels[i] as usize, i))
+        .collect()
 }
 
 /// Moves each vertex to the cluster whose motion fits it best; a vertex only moves when
@@ -147,11 +157,17 @@ fn split(seq: &Sequence, errors: &[f64], labels: &mut [u32], c: u32, new: u32, s
     let mut members: Vec<usize> = (0..labels.len()).filter(|&i| labels[i] == c).collect();
     members.sort_by(|&a, &b| errors[b].partial_cmp(&errors[a]).unwrap_or(Ordering::Equal).then(a.cmp(&b)));
     // Seed 0 takes the worst vertex; other seeds pick among the few worst.
-    let pick = if seed == 0 { 0 } else { (splitmix(seed) % members.len().min(8) as u64) as usize };
+    let pick = if seed == 0 {
+        0
+    } else {
+        (splitmix(seed) % members.len().min(8) as u64) as usize
+    };
     let anchor = seq.rest[members[pick]];
     let mut by_distance: Vec<(f64, usize)> = members.iter().map(|&i| ((seq.rest[i] - anchor).length_squared(), i)).collect();
     let half = by_distance.len() / 2;
-    by_distance.select_nth_unstable_by(half.max(1) - 1, |a, b| a.0.partial_cmp(&b.0).unwrap_or(Ordering::Equal).then(a.1.cmp(&b.1)));
+    by_distance.select_nth_unstable_by(half.max(1) - 1, |a, b| {
+        a.0.partial_cmp(&b.0).unwrap_or(Ordering::Equal).then(a.1.cmp(&b.1))
+    });
     for &(_, i) in &by_distance[..half.max(1)] {
         labels[i] = new;
     }

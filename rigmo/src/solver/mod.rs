@@ -50,7 +50,18 @@ pub struct SolverConfig {
 
 impl Default for SolverConfig {
     fn default() -> Self {
-        SolverConfig { bones: 32, max_influences: 4, iterations: 30, tolerance: 1e-3, patience: 3, seed: 0, candidates: 6, sample_frames: 24, restarts: 3, pilot_iterations: 5 }
+        SolverConfig {
+            bones: 32,
+            max_influences: 4,
+            iterations: 30,
+            tolerance: 1e-3,
+            patience: 3,
+            seed: 0,
+            candidates: 6,
+            sample_frames: 24,
+            restarts: 3,
+            pilot_iterations: 5,
+        }
     }
 }
 
@@ -95,11 +106,18 @@ impl<'a> Sequence<'a> {
             return Err(RigError::NoFrames);
         }
         if frames.len() % n != 0 {
-            return Err(RigError::FrameSizeMismatch { got: frames.len(), frames: frames.len() / n, vertices: n });
+            return Err(RigError::FrameSizeMismatch {
+                got: frames.len(),
+                frames: frames.len() / n,
+                vertices: n,
+            });
         }
         for (idx, p) in frames.iter().enumerate() {
             if !p.iter().all(|c| c.is_finite()) {
-                return Err(RigError::NonFinite { frame: idx / n, vertex: idx % n });
+                return Err(RigError::NonFinite {
+                    frame: idx / n,
+                    vertex: idx % n,
+                });
             }
         }
         for (i, p) in rest.iter().enumerate() {
@@ -107,7 +125,12 @@ impl<'a> Sequence<'a> {
                 return Err(RigError::NonFinite { frame: 0, vertex: i });
             }
         }
-        Ok(Sequence { rest, frames, vertices: n, frame_count: frames.len() / n })
+        Ok(Sequence {
+            rest,
+            frames,
+            vertices: n,
+            frame_count: frames.len() / n,
+        })
     }
 
     #[inline]
@@ -128,7 +151,9 @@ pub fn sample_frames(frames: usize, count: usize) -> Vec<usize> {
     if count == 1 {
         return vec![0];
     }
-    let mut out: Vec<usize> = (0..count).map(|j| ((j * (frames - 1)) as f64 / (count - 1) as f64).round() as usize).collect();
+    let mut out: Vec<usize> = (0..count)
+        .map(|j| ((j * (frames - 1)) as f64 / (count - 1) as f64).round() as usize)
+        .collect();
     out.dedup();
     out
 }
@@ -142,7 +167,10 @@ pub fn solve(seq: &Sequence, cfg: &SolverConfig, progress: &mut dyn FnMut(Progre
     let diag = seq.diagonal();
     let samples = sample_frames(t_count, cfg.sample_frames);
 
-    let mut report = SolveReport { bones_requested: cfg.bones, ..Default::default() };
+    let mut report = SolveReport {
+        bones_requested: cfg.bones,
+        ..Default::default()
+    };
     // 1. Motion-aware clustering into at most K rigid parts, from a few split seeds; each
     //    start runs a short pilot and the best one goes on.
     let mut chosen: Option<State> = None;
@@ -152,11 +180,29 @@ pub fn solve(seq: &Sequence, cfg: &SolverConfig, progress: &mut dyn FnMut(Progre
         let influences: Vec<Influences> = labels.iter().map(|&l| Influences::one_hot(l)).collect();
         let world = transforms::fit_hard(seq, &labels, k);
         let err = transforms::total_error(seq, &influences, &world, k);
-        let mut state = State { k, influences, world, err, iterations_done: 0, history: vec![crate::metrics::e_rms_from_sum(err, n, t_count, diag)], reseeded: 0 };
-        let pilot = if cfg.restarts > 1 { cfg.pilot_iterations.min(cfg.iterations) } else { 0 };
+        let mut state = State {
+            k,
+            influences,
+            world,
+            err,
+            iterations_done: 0,
+            history: vec![crate::metrics::e_rms_from_sum(err, n, t_count, diag)],
+            reseeded: 0,
+        };
+        let pilot = if cfg.restarts > 1 {
+            cfg.pilot_iterations.min(cfg.iterations)
+        } else {
+            0
+        };
         alternate(seq, cfg, &samples, &mut state, pilot, diag, progress);
         if chosen.as_ref().map_or(true, |c| state.err < c.err) {
             chosen = Some(state);
+        }
+        if chosen
+            .as_ref()
+            .is_some_and(|c| crate::metrics::e_rms_from_sum(c.err, n, t_count, diag) <= EXACT_E_RMS)
+        {
+            break;
         }
     }
     let mut state = chosen.expect("at least one start");
@@ -177,6 +223,11 @@ pub fn solve(seq: &Sequence, cfg: &SolverConfig, progress: &mut dyn FnMut(Progre
     Ok((Rig::from_world_tracks(bones, influences, root, &world), report))
 }
 
+/// E_RMS at which a fit counts as exact: written positions are float32, whose relative
+/// precision (6e-8) is about 6e-5 in E_RMS units, so iterating further changes nothing a
+/// reader of the file can see.
+const EXACT_E_RMS: f64 = 1e-4;
+
 /// The alternation's state; `influences`/`world` always hold the best rig seen so far.
 struct State {
     k: usize,
@@ -191,14 +242,22 @@ struct State {
 
 /// Runs up to `iterations` weight/transform alternations on `state`, stopping early on
 /// stalls; keeps the best rig.
-fn alternate(seq: &Sequence, cfg: &SolverConfig, samples: &[usize], state: &mut State, iterations: usize, diag: f64, progress: &mut dyn FnMut(Progress)) {
+fn alternate(
+    seq: &Sequence,
+    cfg: &SolverConfig,
+    samples: &[usize],
+    state: &mut State,
+    iterations: usize,
+    diag: f64,
+    progress: &mut dyn FnMut(Progress),
+) {
     let (n, t_count, k) = (seq.vertices, seq.frame_count, state.k);
     let mut influences = state.influences.clone();
     let mut world = state.world.clone();
     let mut e_rms = crate::metrics::e_rms_from_sum(state.err, n, t_count, diag);
     let mut stalls = 0;
     for _ in 0..iterations {
-        if state.err <= 0.0 {
+        if e_rms <= EXACT_E_RMS {
             break;
         }
         let iteration = state.iterations_done;
@@ -206,14 +265,22 @@ fn alternate(seq: &Sequence, cfg: &SolverConfig, samples: &[usize], state: &mut 
         let vertex_err = weights::update(seq, samples, &world, k, cfg, &mut influences);
         // Bones nobody uses any more are moved to where the fit is worst.
         let may_reseed = iteration + 3 < cfg.iterations;
-        let reseeded = if may_reseed { reseed_dead_bones(seq, &mut influences, &mut world, k, &vertex_err, diag) } else { 0 };
+        let reseeded = if may_reseed {
+            reseed_dead_bones(seq, &mut influences, &mut world, k, &vertex_err, diag)
+        } else {
+            0
+        };
         state.reseeded += reseeded;
         // Transforms: residual weighted Procrustes, bone by bone, each frame.
         let err = transforms::update(seq, &influences, &mut world, k);
         let next = crate::metrics::e_rms_from_sum(err, n, t_count, diag);
         state.history.push(next);
         state.iterations_done += 1;
-        progress(Progress::Iteration { iteration: state.iterations_done, of: cfg.iterations, e_rms: next });
+        progress(Progress::Iteration {
+            iteration: state.iterations_done,
+            of: cfg.iterations,
+            e_rms: next,
+        });
         if err < state.err {
             state.err = err;
             state.influences.clone_from(&influences);
@@ -234,22 +301,40 @@ fn alternate(seq: &Sequence, cfg: &SolverConfig, samples: &[usize], state: &mut 
 
 fn validate(cfg: &SolverConfig) -> Result<(), RigError> {
     if cfg.bones == 0 {
-        return Err(RigError::InvalidOption { name: "bones", reason: "must be at least 1".into() });
+        return Err(RigError::InvalidOption {
+            name: "bones",
+            reason: "must be at least 1".into(),
+        });
     }
     if cfg.bones > 65534 {
-        return Err(RigError::InvalidOption { name: "bones", reason: "at most 65534 (glTF joint indices are 16-bit)".into() });
+        return Err(RigError::InvalidOption {
+            name: "bones",
+            reason: "at most 65534 (glTF joint indices are 16-bit)".into(),
+        });
     }
     if !(1..=MAX_INFLUENCES).contains(&cfg.max_influences) {
-        return Err(RigError::InvalidOption { name: "max_influences", reason: format!("must be 1..={MAX_INFLUENCES}") });
+        return Err(RigError::InvalidOption {
+            name: "max_influences",
+            reason: format!("must be 1..={MAX_INFLUENCES}"),
+        });
     }
     if !(cfg.tolerance >= 0.0) {
-        return Err(RigError::InvalidOption { name: "tolerance", reason: "must be >= 0".into() });
+        return Err(RigError::InvalidOption {
+            name: "tolerance",
+            reason: "must be >= 0".into(),
+        });
     }
     if cfg.candidates + MAX_INFLUENCES > qp::MAX_CANDIDATES {
-        return Err(RigError::InvalidOption { name: "candidates", reason: format!("at most {}", qp::MAX_CANDIDATES - MAX_INFLUENCES) });
+        return Err(RigError::InvalidOption {
+            name: "candidates",
+            reason: format!("at most {}", qp::MAX_CANDIDATES - MAX_INFLUENCES),
+        });
     }
     if cfg.sample_frames == 0 {
-        return Err(RigError::InvalidOption { name: "sample_frames", reason: "must be at least 1".into() });
+        return Err(RigError::InvalidOption {
+            name: "sample_frames",
+            reason: "must be at least 1".into(),
+        });
     }
     Ok(())
 }
@@ -275,15 +360,25 @@ fn reseed_dead_bones(seq: &Sequence, influences: &mut [Influences], world: &mut 
     let mut taken = vec![false; n];
     let mut count = 0;
     for b in dead {
-        let worst = (0..n).filter(|&i| !taken[i]).max_by(|&a, &c| vertex_err[a].partial_cmp(&vertex_err[c]).unwrap_or(std::cmp::Ordering::Equal).then(c.cmp(&a)));
+        let worst = (0..n).filter(|&i| !taken[i]).max_by(|&a, &c| {
+            vertex_err[a]
+                .partial_cmp(&vertex_err[c])
+                .unwrap_or(std::cmp::Ordering::Equal)
+                .then(c.cmp(&a))
+        });
         let Some(worst) = worst else { break };
         if vertex_err[worst] <= floor {
             break;
         }
         let centre = seq.rest[worst];
-        let mut near: Vec<(f64, usize)> = (0..n).filter(|&i| !taken[i]).map(|i| ((seq.rest[i] - centre).length_squared(), i)).collect();
+        let mut near: Vec<(f64, usize)> = (0..n)
+            .filter(|&i| !taken[i])
+            .map(|i| ((seq.rest[i] - centre).length_squared(), i))
+            .collect();
         let m = region.min(near.len());
-        near.select_nth_unstable_by(m - 1, |a, c| a.0.partial_cmp(&c.0).unwrap_or(std::cmp::Ordering::Equal).then(a.1.cmp(&c.1)));
+        near.select_nth_unstable_by(m - 1, |a, c| {
+            a.0.partial_cmp(&c.0).unwrap_or(std::cmp::Ordering::Equal).then(a.1.cmp(&c.1))
+        });
         let members: Vec<usize> = near[..m].iter().map(|p| p.1).collect();
         for &i in &members {
             taken[i] = true;
@@ -356,8 +451,11 @@ pub fn fit_gaussians(rest: &[DVec3], influences: &[Influences], k: usize, diag: 
     per_bone
         .iter()
         .map(|w| {
-            GaussianBone::fit(rest, w, min_scale)
-                .unwrap_or(GaussianBone { center: DVec3::ZERO, scale: DVec3::splat(min_scale), rotation: glam::DQuat::IDENTITY })
+            GaussianBone::fit(rest, w, min_scale).unwrap_or(GaussianBone {
+                center: DVec3::ZERO,
+                scale: DVec3::splat(min_scale),
+                rotation: glam::DQuat::IDENTITY,
+            })
         })
         .collect()
 }

@@ -23,7 +23,9 @@ pub(crate) fn bending_cylinder(bones: usize, frames: usize) -> (Vec<DVec3>, Vec<
         for (j, c) in chain.iter_mut().enumerate() {
             let angle = 0.6 * ((t as f64) * 0.3 + j as f64).sin();
             let pivot = DVec3::new(j as f64, 0.0, 0.0);
-            let local = Rigid::translation(pivot).compose(&Rigid::from_quat_trans(DQuat::from_rotation_z(angle), DVec3::ZERO)).compose(&Rigid::translation(-pivot));
+            let local = Rigid::translation(pivot)
+                .compose(&Rigid::from_quat_trans(DQuat::from_rotation_z(angle), DVec3::ZERO))
+                .compose(&Rigid::translation(-pivot));
             acc = acc.compose(&local);
             *c = acc;
         }
@@ -32,7 +34,11 @@ pub(crate) fn bending_cylinder(bones: usize, frames: usize) -> (Vec<DVec3>, Vec<
             let seg = u.floor() as usize;
             let f = u - seg as f64;
             // Blend with the previous segment near each joint.
-            let (a, b, wb) = if f < 0.25 && seg > 0 { (seg - 1, seg, 0.5 + 2.0 * f) } else { (seg, seg, 1.0) };
+            let (a, b, wb) = if f < 0.25 && seg > 0 {
+                (seg - 1, seg, 0.5 + 2.0 * f)
+            } else {
+                (seg, seg, 1.0)
+            };
             let v = (1.0 - wb) * chain[a].apply(*p) + wb * chain[b].apply(*p);
             frames_out.push([v.x as f32, v.y as f32, v.z as f32]);
         }
@@ -47,7 +53,10 @@ fn three_bone_cylinder_is_recovered_for_every_k() {
     let (rest, frames) = bending_cylinder(3, 30);
     let seq = Sequence::new(&rest, &frames).unwrap();
     for k in [2usize, 3, 8] {
-        let cfg = SolverConfig { bones: k, ..Default::default() };
+        let cfg = SolverConfig {
+            bones: k,
+            ..Default::default()
+        };
         let (rig, report) = solve(&seq, &cfg, &mut quiet).unwrap();
         let e = report.e_rms_history.last().copied().unwrap();
         assert!(report.bones_used >= k.min(3), "K={k}: only {} bones used", report.bones_used);
@@ -61,7 +70,12 @@ fn three_bone_cylinder_is_recovered_for_every_k() {
             let truth: Vec<DVec3> = (0..rest.len()).map(|i| seq.pos(t, i)).collect();
             acc.add_frame(&truth, &rig.deform(&rest, t));
         }
-        assert!((acc.e_rms() - report.e_rms_history.iter().cloned().fold(f64::INFINITY, f64::min)).abs() < 1e-6 * (1.0 + acc.e_rms()), "{} vs {:?}", acc.e_rms(), report.e_rms_history);
+        assert!(
+            (acc.e_rms() - report.e_rms_history.iter().cloned().fold(f64::INFINITY, f64::min)).abs() < 1e-6 * (1.0 + acc.e_rms()),
+            "{} vs {:?}",
+            acc.e_rms(),
+            report.e_rms_history
+        );
     }
 }
 
@@ -77,7 +91,15 @@ fn rigid_motion_needs_one_bone_and_is_exact() {
         }
     }
     let seq = Sequence::new(&rest, &frames).unwrap();
-    let (rig, report) = solve(&seq, &SolverConfig { bones: 8, ..Default::default() }, &mut quiet).unwrap();
+    let (rig, report) = solve(
+        &seq,
+        &SolverConfig {
+            bones: 8,
+            ..Default::default()
+        },
+        &mut quiet,
+    )
+    .unwrap();
     assert!(report.e_rms_history.last().unwrap() < &1e-3);
     assert!(rig.used_bones() >= 1);
 }
@@ -86,7 +108,10 @@ fn rigid_motion_needs_one_bone_and_is_exact() {
 fn same_input_same_rig_whatever_the_thread_count() {
     let (rest, frames) = bending_cylinder(3, 12);
     let seq = Sequence::new(&rest, &frames).unwrap();
-    let cfg = SolverConfig { bones: 6, ..Default::default() };
+    let cfg = SolverConfig {
+        bones: 6,
+        ..Default::default()
+    };
     let run = |threads| {
         let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
         pool.install(|| solve(&seq, &cfg, &mut quiet).unwrap().0)
@@ -101,8 +126,14 @@ fn same_input_same_rig_whatever_the_thread_count() {
 fn bad_sequences_are_refused() {
     let rest = vec![DVec3::ZERO; 2];
     assert!(matches!(Sequence::new(&rest, &[]), Err(RigError::NoFrames)));
-    assert!(matches!(Sequence::new(&rest, &[[0.0; 3]; 3]), Err(RigError::FrameSizeMismatch { .. })));
-    assert!(matches!(Sequence::new(&rest, &[[0.0, f32::NAN, 0.0], [0.0; 3]]), Err(RigError::NonFinite { frame: 0, vertex: 0 })));
+    assert!(matches!(
+        Sequence::new(&rest, &[[0.0; 3]; 3]),
+        Err(RigError::FrameSizeMismatch { .. })
+    ));
+    assert!(matches!(
+        Sequence::new(&rest, &[[0.0, f32::NAN, 0.0], [0.0; 3]]),
+        Err(RigError::NonFinite { frame: 0, vertex: 0 })
+    ));
     assert!(matches!(Sequence::new(&[], &[]), Err(RigError::NoVertices)));
 }
 

@@ -46,7 +46,17 @@ pub fn update(seq: &Sequence, samples: &[usize], world: &[Rigid], k: usize, cfg:
 }
 
 #[allow(clippy::too_many_arguments)]
-fn solve_vertex(seq: &Sequence, samples: &[usize], world: &[Rigid], k: usize, keep: usize, extra: usize, i: usize, inf: &mut Influences, s: &mut Scratch) -> f64 {
+fn solve_vertex(
+    seq: &Sequence,
+    samples: &[usize],
+    world: &[Rigid],
+    k: usize,
+    keep: usize,
+    extra: usize,
+    i: usize,
+    inf: &mut Influences,
+    s: &mut Scratch,
+) -> f64 {
     let p = seq.rest[i];
     // Candidates: the bones whose rigid motion alone fits the sampled trajectory best, plus
     // the bones the vertex already uses (so the step can never lose the current solution).
@@ -58,7 +68,8 @@ fn solve_vertex(seq: &Sequence, samples: &[usize], world: &[Rigid], k: usize, ke
         }
         s.candidate_err.push((e, b as u32));
     }
-    s.candidate_err.sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap_or(std::cmp::Ordering::Equal).then(a.1.cmp(&b.1)));
+    s.candidate_err
+        .sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap_or(std::cmp::Ordering::Equal).then(a.1.cmp(&b.1)));
     s.cands.clear();
     for (b, _) in inf.iter() {
         if !s.cands.contains(&b) {
