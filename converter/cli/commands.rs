@@ -75,6 +75,10 @@ pub struct InputArgs {
     /// Frame rate of the cache. Default: the file's own (MDD times), else 30.
     #[arg(long, value_name = "F")]
     pub fps: Option<f64>,
+    /// glTF input: index of the animation (clip) to sample. Default: the first one that
+    /// drives morph weights.
+    #[arg(long, value_name = "N")]
+    pub animation: Option<usize>,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -163,6 +167,7 @@ fn run_bench(args: BenchArgs) -> Result<i32, ConvertError> {
             &dir.join("anim.pc2"),
             &ReadOptions {
                 mesh: None,
+                animation: None,
                 fps: Some(fps),
             },
         ) {
@@ -226,6 +231,7 @@ fn read(args: &InputArgs) -> Result<AnimatedMesh, ConvertError> {
         &args.input,
         &ReadOptions {
             mesh: args.mesh.clone(),
+            animation: args.animation,
             fps: args.fps,
         },
     )

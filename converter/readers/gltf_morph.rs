@@ -77,7 +77,9 @@ impl Sampler {
     }
 }
 
-pub fn read_gltf_morph(path: &Path, fps: Option<f64>) -> Result<AnimatedMesh, ConvertError> {
+/// `animation`: the clip to sample (index into the file's animations); default: the first
+/// one that drives morph weights.
+pub fn read_gltf_morph(path: &Path, fps: Option<f64>, animation: Option<usize>) -> Result<AnimatedMesh, ConvertError> {
     let bad = |m: String| ConvertError::invalid(path, m);
     let gltf = gltf::Gltf::open(path).map_err(|e| match e {
         gltf::Error::Io(io) => ConvertError::io(path, io),
@@ -90,14 +92,25 @@ pub fn read_gltf_morph(path: &Path, fps: Option<f64>) -> Result<AnimatedMesh, Co
     let get = |b: gltf::Buffer| buffers.get(b.index()).map(|d| &d.0[..]);
 
     // The first animation with a morph-weights channel, and the node it drives.
-    let (anim, node_index) = doc
-        .animations()
-        .find_map(|a| {
-            a.channels()
-                .find(|c| c.target().property() == Property::MorphTargetWeights)
-                .map(|c| (a.clone(), c.target().node().index()))
-        })
-        .ok_or_else(|| bad("no animation drives morph target weights (rigmo reads morph-target animation from glTF)".into()))?;
+    let weights_target = |a: &gltf::Animation| {
+        a.channels()
+            .find(|c| c.target().property() == Property::MorphTargetWeights)
+            .map(|c| c.target().node().index())
+    };
+    let (anim, node_index) = match animation {
+        Some(i) => {
+            let a = doc
+                .animations()
+                .nth(i)
+                .ok_or_else(|| bad(format!("--animation {i}: the file has {} animations", doc.animations().len())))?;
+            let node = weights_target(&a).ok_or_else(|| bad(format!("animation {i} does not drive morph target weights")))?;
+            (a, node)
+        }
+        None => doc
+            .animations()
+            .find_map(|a| weights_target(&a).map(|n| (a.clone(), n)))
+            .ok_or_else(|| bad("no animation drives morph target weights (rigmo reads morph-target animation from glTF)".into()))?,
+    };
     let node = doc
         .nodes()
         .nth(node_index)

@@ -21,6 +21,8 @@ pub struct ReadOptions {
     pub mesh: Option<PathBuf>,
     /// Overrides the file's frame rate (and sets it where the format has none).
     pub fps: Option<f64>,
+    /// glTF: which animation (clip) to sample.
+    pub animation: Option<usize>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -76,7 +78,7 @@ pub fn read_input(path: &Path, opts: &ReadOptions) -> Result<AnimatedMesh, Conve
         InputKind::ObjFolder => objseq::read_obj_folder(path, opts.fps.unwrap_or(DEFAULT_FPS))?,
         InputKind::Pc2 => read_pc2_with_mesh(path, opts)?,
         InputKind::Mdd => read_mdd_with_mesh(path, opts)?,
-        InputKind::Gltf => gltf_morph::read_gltf_morph(path, opts.fps)?,
+        InputKind::Gltf => gltf_morph::read_gltf_morph(path, opts.fps, opts.animation)?,
         InputKind::Alembic => {
             return Err(ConvertError::Unsupported {
                 path: path.to_path_buf(),

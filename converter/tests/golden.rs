@@ -29,6 +29,7 @@ fn run_case(name: &str) -> anyhow::Result<()> {
         &dir.join(&exp.input),
         &ReadOptions {
             mesh: None,
+            animation: None,
             fps: Some(exp.fps),
         },
     )?;
@@ -40,6 +41,7 @@ fn run_case(name: &str) -> anyhow::Result<()> {
             &dir.join(truth),
             &ReadOptions {
                 mesh: None,
+                animation: None,
                 fps: Some(exp.fps),
             },
         )?;
