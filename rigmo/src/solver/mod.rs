@@ -6,10 +6,10 @@
 //! Shapes: rest [N], frames [T, N] (i = vertex, t = frame, k = bone). Bone motions
 //! `world` are [T, K]: `world[t*K + k]` maps rest positions to frame t.
 
-mod init;
+pub mod init;
 pub mod qp;
-mod transforms;
-mod weights;
+pub mod transforms;
+pub mod weights;
 
 use crate::error::RigError;
 use crate::gaussian::GaussianBone;
@@ -477,3 +477,6 @@ pub fn root_track(seq: &Sequence) -> Vec<Rigid> {
 
 #[cfg(test)]
 mod tests;
+
+/// Synthetic test data shared by tests and benchmarks.
+pub mod synthetic;
