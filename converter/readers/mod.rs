@@ -38,7 +38,10 @@ pub enum InputKind {
 pub fn detect(path: &Path) -> Result<InputKind, ConvertError> {
     let meta = std::fs::metadata(path).map_err(|e| ConvertError::io(path, e))?;
     if meta.is_dir() {
-        return Ok(InputKind::ObjFolder);
+        return Ok(match cache_in_folder(path)? {
+            Some((_, kind)) => kind,
+            None => InputKind::ObjFolder,
+        });
     }
     let mut head = [0u8; 16];
     let got = {
@@ -72,8 +75,49 @@ pub fn detect(path: &Path) -> Result<InputKind, ConvertError> {
     }
 }
 
+/// A folder holding one `.pc2` or `.mdd` cache is that cache (with the folder's
+/// `mesh.obj` as topology), not an OBJ sequence of its one mesh file.
+pub fn cache_in_folder(dir: &Path) -> Result<Option<(PathBuf, InputKind)>, ConvertError> {
+    let mut found = Vec::new();
+    for entry in std::fs::read_dir(dir).map_err(|e| ConvertError::io(dir, e))? {
+        let p = entry.map_err(|e| ConvertError::io(dir, e))?.path();
+        let ext = p.extension().map(|e| e.to_string_lossy().to_ascii_lowercase());
+        match ext.as_deref() {
+            Some("pc2") if p.is_file() => found.push((p, InputKind::Pc2)),
+            Some("mdd") if p.is_file() => found.push((p, InputKind::Mdd)),
+            _ => {}
+        }
+    }
+    found.sort_by(|a, b| a.0.cmp(&b.0));
+    match found.len() {
+        0 => Ok(None),
+        1 => Ok(found.pop()),
+        _ => Err(ConvertError::invalid(
+            dir,
+            format!(
+                "holds {} caches ({}); name the one to convert",
+                found.len(),
+                found.iter().map(|f| f.0.display().to_string()).collect::<Vec<_>>().join(", ")
+            ),
+        )),
+    }
+}
+
+/// Frame rate from a `meta.json` beside a cache (`{"fps": 30, ...}`, the layout of the
+/// project's sequence folders), since PC2 stores none.
+fn fps_from_meta(cache: &Path) -> Option<f64> {
+    let bytes = std::fs::read(cache.with_file_name("meta.json")).ok()?;
+    let v: serde_json::Value = serde_json::from_slice(&bytes).ok()?;
+    v["fps"].as_f64().filter(|f| f.is_finite() && *f > 0.0)
+}
+
 /// Reads any supported input.
 pub fn read_input(path: &Path, opts: &ReadOptions) -> Result<AnimatedMesh, ConvertError> {
+    if path.is_dir() {
+        if let Some((cache, _)) = cache_in_folder(path)? {
+            return read_input(&cache, opts);
+        }
+    }
     let mesh = match detect(path)? {
         InputKind::ObjFolder => objseq::read_obj_folder(path, opts.fps.unwrap_or(DEFAULT_FPS))?,
         InputKind::Pc2 => read_pc2_with_mesh(path, opts)?,
@@ -127,7 +171,7 @@ fn read_pc2_with_mesh(path: &Path, opts: &ReadOptions) -> Result<AnimatedMesh, C
         frames: cache.frames,
         triangles: mesh.triangles,
         vertices: cache.points,
-        fps: opts.fps.unwrap_or(DEFAULT_FPS),
+        fps: opts.fps.or_else(|| fps_from_meta(path)).unwrap_or(DEFAULT_FPS),
         source: SourceInfo {
             path: path.to_path_buf(),
             format: "pc2".into(),
@@ -147,7 +191,11 @@ fn read_mdd_with_mesh(path: &Path, opts: &ReadOptions) -> Result<AnimatedMesh, C
             "file holds one more frame block than its header counts (Blender's MDD layout); the leading rest-pose block was skipped".into(),
         );
     }
-    let fps = opts.fps.or_else(|| mdd::fps_from_times(&cache.times)).unwrap_or(DEFAULT_FPS);
+    let fps = opts
+        .fps
+        .or_else(|| mdd::fps_from_times(&cache.times))
+        .or_else(|| fps_from_meta(path))
+        .unwrap_or(DEFAULT_FPS);
     Ok(AnimatedMesh {
         frames: cache.frames,
         triangles: mesh.triangles,

@@ -140,3 +140,17 @@ fn help_explains_exit_codes() {
     let text = String::from_utf8_lossy(&o.stdout);
     assert!(text.contains("Exit codes") && text.contains("--bones") && text.contains("invalid input"));
 }
+
+#[test]
+fn a_folder_with_a_cache_is_that_cache_with_its_meta_fps() {
+    let o = rigmo().args(["inspect"]).arg(golden_dir().join("flag_md2")).output().unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(info["format"], "pc2");
+    assert_eq!(info["frames"], 10);
+    assert_eq!(info["fps"], 10.0);
+    // --fps still wins over meta.json.
+    let o = rigmo().args(["inspect", "--fps", "24"]).arg(golden_dir().join("flag_md2")).output().unwrap();
+    let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
+    assert_eq!(info["fps"], 24.0);
+}
