@@ -150,7 +150,11 @@ fn a_folder_with_a_cache_is_that_cache_with_its_meta_fps() {
     assert_eq!(info["frames"], 10);
     assert_eq!(info["fps"], 10.0);
     // --fps still wins over meta.json.
-    let o = rigmo().args(["inspect", "--fps", "24"]).arg(golden_dir().join("flag_md2")).output().unwrap();
+    let o = rigmo()
+        .args(["inspect", "--fps", "24"])
+        .arg(golden_dir().join("flag_md2"))
+        .output()
+        .unwrap();
     let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(info["fps"], 24.0);
 }
