@@ -46,6 +46,11 @@ fn reconstruct_frame(seq: &Sequence, influences: &[Influences], frame: &[Rigid],
     }
 }
 
+/// Σ_i |v_ti − v̂_ti|² of one frame's reconstruction.
+fn frame_residual(seq: &Sequence, t: usize, recon: &[DVec3]) -> f64 {
+    recon.iter().enumerate().map(|(i, r)| (seq.pos(t, i) - *r).length_squared()).sum()
+}
+
 /// One sweep over bones in every frame; returns Σ_{t,i} |v − v̂|² after the update.
 pub fn update(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize) -> f64 {
     let support = supports(influences, k);
@@ -76,7 +81,7 @@ pub fn update(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k:
                     }
                     frame[b] = new;
                 }
-                (0..seq.vertices).map(|i| (seq.pos(t, i) - recon[i]).length_squared()).sum::<f64>()
+                frame_residual(seq, t, recon)
             },
         )
         .collect();
@@ -92,7 +97,7 @@ pub fn total_error(seq: &Sequence, influences: &[Influences], world: &[Rigid], k
             || vec![DVec3::ZERO; seq.vertices],
             |recon, (t, frame)| {
                 reconstruct_frame(seq, influences, frame, recon);
-                (0..seq.vertices).map(|i| (seq.pos(t, i) - recon[i]).length_squared()).sum::<f64>()
+                frame_residual(seq, t, recon)
             },
         )
         .collect();
