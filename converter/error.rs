@@ -21,6 +21,9 @@ pub enum ConvertError {
     Unsupported { path: PathBuf, message: String },
     #[error("{path}: cannot write: {message}")]
     Write { path: PathBuf, message: String },
+    /// An optional component this output needs is not installed (e.g. usd-core for USD).
+    #[error("{path}: {message}")]
+    MissingDependency { path: PathBuf, message: String },
     #[error("{path}: {source}")]
     Rig { path: PathBuf, source: rigmo::RigError },
 }
@@ -36,6 +39,8 @@ pub mod exit_code {
     pub const WRITE_FAILED: i32 = 5;
     /// Batch mode: some inputs converted, at least one failed.
     pub const SOME_FAILED: i32 = 6;
+    /// An output needs a component that is not installed (usd-core for USD output).
+    pub const MISSING_DEPENDENCY: i32 = 7;
 }
 
 impl ConvertError {
@@ -51,6 +56,7 @@ impl ConvertError {
                 _ => exit_code::INVALID_INPUT,
             },
             ConvertError::Write { .. } => exit_code::WRITE_FAILED,
+            ConvertError::MissingDependency { .. } => exit_code::MISSING_DEPENDENCY,
         }
     }
 

@@ -1,7 +1,9 @@
 #!/usr/bin/env bash
-# Converts sequences of ../shared/data/sequences and scores the .glb with the independent
-# judge (../shared/tools/score: Khronos glTF-Validator + its own skinning evaluator).
-# Fails when the validator reports an error or warning, or E_RMS exceeds --max-erms.
+# Converts sequences of ../shared/data/sequences to .glb and .usda and scores both with the
+# independent judge (../shared/tools/score: Khronos glTF-Validator, its own glTF skinning
+# evaluator, usd-core's validators and UsdSkel skinning).
+# Fails when a validator reports an error or warning, when rigmo's own metrics disagree with
+# the judge's, or when the glTF and USD paths disagree.
 # Usage: tools/check-shared.sh [SEQUENCE...]   (default: all)
 set -euo pipefail
 cd "$(dirname "$0")/.."
@@ -16,20 +18,27 @@ cargo build --release -q
 out=$(mktemp -d)
 seqs=("$@")
 [ ${#seqs[@]} -gt 0 ] || seqs=($(ls "$shared/data/sequences"))
-printf '%-20s %8s %10s %10s %6s\n' sequence N E_RMS "max err" bones
+printf '%-20s %8s %10s %10s %10s %6s\n' sequence N "glTF E_RMS" "USD E_RMS" "max err" bones
 for s in "${seqs[@]}"; do
   d="$shared/data/sequences/$s"
   fps=$(python3 -c "import json,sys;print(json.load(open(sys.argv[1]))['fps'])" "$d/meta.json")
-  ./target/release/rigmo convert "$d/anim.pc2" --fps "$fps" -q -o "$out/$s.glb" --report "$out/$s.report.json" > /dev/null
-  "$venv/bin/python" "$shared/tools/score" --truth "$d" --gltf "$out/$s.glb" --json > "$out/$s.json"
+  ./target/release/rigmo convert "$d/anim.pc2" --fps "$fps" -q -o "$out/$s.glb" -o "$out/$s.usda" --report "$out/$s.report.json" > /dev/null
+  "$venv/bin/python" "$shared/tools/score" --truth "$d" --gltf "$out/$s.glb" --usd "$out/$s.usda" --json > "$out/$s.json"
   python3 - "$out/$s.json" "$s" "$out/$s.report.json" <<'PY'
 import json, sys
 r = json.load(open(sys.argv[1]))
 own = json.load(open(sys.argv[3]))["metrics"]
 g = r["gltf"]
 v, m = g["validator"], g["numpy"]
-print(f"{sys.argv[2]:20s} {r['truth']['vertices']:>8} {m['E_RMS']:10.4f} {m['max_vertex_error']:10.3f} {g['structure']['joints_used']:>6}"
-      f"  validator errors={v.get('numErrors')} warnings={v.get('numWarnings')}")
+u = r["usd"]
+uc, um = u["checker"], u["metrics"]
+print(f"{sys.argv[2]:20s} {r['truth']['vertices']:>8} {m['E_RMS']:10.4f} {um['E_RMS']:10.4f} {m['max_vertex_error']:10.3f} {g['structure']['joints_used']:>6}"
+      f"  validator errors={v.get('numErrors')} warnings={v.get('numWarnings')}"
+      f"  usd checker errors={uc.get('numErrors')} warnings={uc.get('numWarnings')}")
+if not uc.get("ran") or uc["numErrors"] or uc["numWarnings"]:
+    sys.exit(f"{sys.argv[2]}: USD checker: {uc}")
+if abs(um["E_RMS"] - m["E_RMS"]) > 1e-3 + 1e-3 * m["E_RMS"]:
+    sys.exit(f"{sys.argv[2]}: USD E_RMS {um['E_RMS']} disagrees with glTF E_RMS {m['E_RMS']}")
 if not v.get("ran"):
     print(f"  (validator did not run: {v})")
 elif v["numErrors"] or v["numWarnings"]:

@@ -17,7 +17,9 @@ Exit codes:
   2  bad arguments
   3  unreadable input (missing file, permission, I/O error)
   4  invalid input (malformed header, bad counts, NaN positions, mismatched topology)
-  5  an output could not be written (nothing half-written is left behind)";
+  5  an output could not be written (nothing half-written is left behind)
+  6  batch: at least one input failed (the others were converted)
+  7  an output needs a component that is not installed (usd-core for USD)";
 
 /// rigmo turns vertex-cached mesh animation (PC2, MDD, OBJ folders, glTF morph animation)
 /// into a skinned mesh: K rigid bones with Gaussian extents, per-frame SE(3) tracks and
@@ -92,7 +94,7 @@ pub struct ConvertArgs {
     #[command(flatten)]
     pub input: InputArgs,
     /// Output file(s); the format follows the extension: .glb, .gltf (+ .bin beside it),
-    /// .pc2 (the skinned reconstruction as a point cache), or a path without extension for
+    /// .usda/.usdc/.usd/.usdz (UsdSkel, needs usd-core), .pc2 (the skinned reconstruction as a point cache), or a path without extension for
     /// an OBJ folder of the reconstruction. May be repeated.
     #[arg(short, long = "output", value_name = "OUTPUT", required = true)]
     pub outputs: Vec<PathBuf>,
@@ -283,6 +285,7 @@ enum OutputKind {
     Gltf,
     Pc2,
     ObjFolder,
+    Usd,
 }
 
 fn output_kind(path: &Path) -> Result<OutputKind, ConvertError> {
@@ -292,10 +295,10 @@ fn output_kind(path: &Path) -> Result<OutputKind, ConvertError> {
         Some("gltf") => Ok(OutputKind::Gltf),
         Some("pc2") => Ok(OutputKind::Pc2),
         None => Ok(OutputKind::ObjFolder),
-        Some("usda" | "usdc" | "usdz" | "usd") => Err(bad_arg(path, "USD output is not built yet; write .glb or .gltf")),
+        Some("usda" | "usdc" | "usdz" | "usd") => Ok(OutputKind::Usd),
         Some(other) => Err(bad_arg(
             path,
-            &format!("unknown output extension '.{other}': use .glb, .gltf, .pc2 or a folder path"),
+            &format!("unknown output extension '.{other}': use .glb, .gltf, .usda, .usdc, .usdz, .pc2 or a folder path"),
         )),
     }
 }
@@ -320,6 +323,9 @@ fn run_convert(args: ConvertArgs) -> Result<i32, ConvertError> {
         {
             return Err(bad_arg(out, "output would overwrite the input"));
         }
+    }
+    if let Some(i) = kinds.iter().position(|k| *k == OutputKind::Usd) {
+        writers::usd::check_available(&args.outputs[i])?;
     }
     if let Some(n) = args.threads {
         let _ = rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global();
@@ -428,6 +434,18 @@ fn write_output(path: &Path, kind: OutputKind, mesh: &AnimatedMesh, c: &Converte
             writers::write_atomic(&bin_path, &bin)?;
             writers::write_atomic(path, &json)?;
             Ok(json.len() + bin.len())
+        }
+        OutputKind::Usd => {
+            let scene = writers::usd::build(
+                mesh,
+                &c.rest,
+                &c.rig,
+                &writers::usd::UsdOptions {
+                    weights: opts.weights,
+                    generator: opts.generator.clone(),
+                },
+            );
+            Ok(writers::usd::write_usd(path, &scene)? as usize)
         }
         OutputKind::Pc2 => {
             let bytes = cache::pc2_bytes(mesh.vertices, cache::reconstruct(&c.rest, &c.rig));

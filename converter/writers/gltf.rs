@@ -142,20 +142,34 @@ pub fn quantize_weights(weights: &[f64; 4], scale: u32) -> [u32; 4] {
     q
 }
 
-fn quat_f32(q: DQuat) -> [f32; 4] {
+/// The joint and quantised weight of each influence slot. Joint 0 is the root; bone k is
+/// joint k + 1; empty slots point at joint 0. Both skinned writers use these, so glTF and
+/// USD carry the same weights.
+pub(crate) fn skin_slots(inf: &rigmo::Influences, scale: u32) -> ([u32; 4], [u32; 4]) {
+    let q = quantize_weights(&inf.weights, scale);
+    let mut joints = [0u32; 4];
+    for slot in 0..4 {
+        if q[slot] > 0 {
+            joints[slot] = inf.bones[slot] + 1;
+        }
+    }
+    (joints, q)
+}
+
+pub(crate) fn quat_f32(q: DQuat) -> [f32; 4] {
     let q = q.normalize();
     let f = [q.x as f32, q.y as f32, q.z as f32, q.w as f32];
     let len = f.iter().map(|v| v * v).sum::<f32>().sqrt();
     [f[0] / len, f[1] / len, f[2] / len, f[3] / len]
 }
 
-fn vec_f32(v: DVec3) -> [f32; 3] {
+pub(crate) fn vec_f32(v: DVec3) -> [f32; 3] {
     [v.x as f32, v.y as f32, v.z as f32]
 }
 
 /// Per-frame (translation, rotation) of a joint track, with quaternion signs kept
 /// continuous so LINEAR slerp between keys takes the short way.
-fn track(frames: impl Iterator<Item = Rigid>) -> (Vec<f32>, Vec<f32>) {
+pub(crate) fn track(frames: impl Iterator<Item = Rigid>) -> (Vec<f32>, Vec<f32>) {
     let mut t = Vec::new();
     let mut r = Vec::new();
     let mut prev: Option<DQuat> = None;
@@ -171,6 +185,14 @@ fn track(frames: impl Iterator<Item = Rigid>) -> (Vec<f32>, Vec<f32>) {
         r.extend_from_slice(&quat_f32(q));
     }
     (t, r)
+}
+
+/// [T] joint-local transforms of bone `j` relative to the root joint: T_k,local(t) · B_k,
+/// where B_k places the joint at the bone's Gaussian centre (its bind pose).
+pub(crate) fn bone_joint_frames(rig: &Rig, j: usize) -> Vec<Rigid> {
+    let k = rig.bone_count();
+    let bind = Rigid::translation(rig.bones[j].center);
+    (0..rig.frame_count()).map(|t| rig.local[t * k + j].compose(&bind)).collect()
 }
 
 /// Builds the glTF JSON and its binary buffer.
@@ -193,10 +215,9 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
             WeightEncoding::U16 => 65535,
             WeightEncoding::U8 => 255,
         };
-        let q = quantize_weights(&inf.weights, scale);
+        let (joints, q) = skin_slots(inf, scale);
         for slot in 0..4 {
-            // Joint 0 is the root; bone k is joint k + 1. Empty slots point at joint 0.
-            let joint = if q[slot] > 0 { inf.bones[slot] + 1 } else { 0 };
+            let joint = joints[slot];
             if joints_u16 {
                 joint_bytes.extend_from_slice(&(joint as u16).to_le_bytes());
             } else {
@@ -276,9 +297,7 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
                "extras": {"rigmo": {"role": "root", "bones": k}}}),
     ];
     for (j, bone) in rig.bones.iter().enumerate() {
-        let bind = Rigid::translation(bone.center);
-        let frames: Vec<Rigid> = (0..t_count).map(|t| rig.local[t * k + j].compose(&bind)).collect();
-        let (tr, rot) = add_track(&mut b, j + 2, frames);
+        let (tr, rot) = add_track(&mut b, j + 2, bone_joint_frames(rig, j));
         let r = bone.rotation.normalize();
         nodes.push(json!({
             "name": format!("bone_{j:03}"),

@@ -3,6 +3,7 @@
 
 pub mod cache;
 pub mod gltf;
+pub mod usd;
 
 use crate::ConvertError;
 use std::io::Write;
