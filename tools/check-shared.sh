@@ -4,7 +4,9 @@
 # evaluator, usd-core's validators and UsdSkel skinning).
 # Fails when a validator reports an error or warning, when rigmo's own metrics disagree with
 # the judge's, or when the glTF and USD paths disagree.
-# Usage: tools/check-shared.sh [SEQUENCE...]   (default: all)
+# Usage: tools/check-shared.sh [SEQUENCE...]   (default: all sequences)
+#        tools/check-shared.sh --alembic       (every file of ../shared/data/alembic, scored
+#                                               against the sequence it was made from)
 set -euo pipefail
 cd "$(dirname "$0")/.."
 shared=../shared
@@ -16,13 +18,26 @@ fi
 export SKINSCORE_NODE_HOME=${SKINSCORE_NODE_HOME:-$HOME/.cache/skinscore}
 cargo build --release -q
 out=$(mktemp -d)
-seqs=("$@")
-[ ${#seqs[@]} -gt 0 ] || seqs=($(ls "$shared/data/sequences"))
+# Each entry: INPUT|SEQUENCE (the input converted, the sequence it is scored against).
+jobs=()
+if [ "${1:-}" = "--alembic" ]; then
+  for f in "$shared"/data/alembic/*.abc; do
+    b=$(basename "$f" .abc)
+    [ "$b" = Bone_Anim ] && seq=dembones_bone || seq=$b
+    jobs+=("$f|$seq")
+  done
+else
+  seqs=("$@")
+  [ ${#seqs[@]} -gt 0 ] || seqs=($(ls "$shared/data/sequences"))
+  for s in "${seqs[@]}"; do jobs+=("$shared/data/sequences/$s/anim.pc2|$s"); done
+fi
 printf '%-20s %8s %10s %10s %10s %6s\n' sequence N "glTF E_RMS" "USD E_RMS" "max err" bones
-for s in "${seqs[@]}"; do
+for job in "${jobs[@]}"; do
+  input=${job%%|*}
+  s=${job##*|}
   d="$shared/data/sequences/$s"
   fps=$(python3 -c "import json,sys;print(json.load(open(sys.argv[1]))['fps'])" "$d/meta.json")
-  ./target/release/rigmo convert "$d/anim.pc2" --fps "$fps" -q -o "$out/$s.glb" -o "$out/$s.usda" --report "$out/$s.report.json" > /dev/null
+  ./target/release/rigmo convert "$input" --fps "$fps" -q -o "$out/$s.glb" -o "$out/$s.usda" --report "$out/$s.report.json" > /dev/null
   "$venv/bin/python" "$shared/tools/score" --truth "$d" --gltf "$out/$s.glb" --usd "$out/$s.usda" --json > "$out/$s.json"
   python3 - "$out/$s.json" "$s" "$out/$s.report.json" <<'PY'
 import json, sys

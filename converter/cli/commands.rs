@@ -69,7 +69,8 @@ pub struct BenchArgs {
 #[derive(Args, Debug)]
 pub struct InputArgs {
     /// Input: a folder of per-frame .obj files, a .pc2 or .mdd cache (topology from --mesh
-    /// or mesh.obj beside it), or a .gltf/.glb with morph-target animation.
+    /// or mesh.obj beside it), a .gltf/.glb with morph-target animation, or an Alembic
+    /// (.abc, Ogawa) file with an animated PolyMesh.
     pub input: PathBuf,
     /// Topology (OBJ) for PC2/MDD caches. Default: mesh.obj next to the cache.
     #[arg(long, value_name = "REST.obj")]
@@ -81,6 +82,10 @@ pub struct InputArgs {
     /// drives morph weights.
     #[arg(long, value_name = "N")]
     pub animation: Option<usize>,
+    /// Alembic input: the PolyMesh to read, by object path (e.g. /body/bodyShape). Default:
+    /// the first PolyMesh whose points are animated.
+    #[arg(long, value_name = "/a/b")]
+    pub abc_path: Option<String>,
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum)]
@@ -170,6 +175,7 @@ fn run_bench(args: BenchArgs) -> Result<i32, ConvertError> {
             &ReadOptions {
                 mesh: None,
                 animation: None,
+                abc_path: None,
                 fps: Some(fps),
             },
         ) {
@@ -234,6 +240,7 @@ fn read(args: &InputArgs) -> Result<AnimatedMesh, ConvertError> {
         &ReadOptions {
             mesh: args.mesh.clone(),
             animation: args.animation,
+            abc_path: args.abc_path.clone(),
             fps: args.fps,
         },
     )

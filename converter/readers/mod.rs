@@ -1,6 +1,7 @@
 //! Readers: one file per input kind, each producing an [`AnimatedMesh`]. Readers never call
 //! writers. [`read_input`] picks the reader from the path (folder, extension, magic bytes).
 
+pub mod alembic;
 pub mod bytes;
 pub mod gltf_morph;
 pub mod mdd;
@@ -23,6 +24,8 @@ pub struct ReadOptions {
     pub fps: Option<f64>,
     /// glTF: which animation (clip) to sample.
     pub animation: Option<usize>,
+    /// Alembic: the PolyMesh to read, by object path (`/a/b`).
+    pub abc_path: Option<String>,
 }
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, serde::Serialize)]
@@ -123,12 +126,7 @@ pub fn read_input(path: &Path, opts: &ReadOptions) -> Result<AnimatedMesh, Conve
         InputKind::Pc2 => read_pc2_with_mesh(path, opts)?,
         InputKind::Mdd => read_mdd_with_mesh(path, opts)?,
         InputKind::Gltf => gltf_morph::read_gltf_morph(path, opts.fps, opts.animation)?,
-        InputKind::Alembic => {
-            return Err(ConvertError::Unsupported {
-                path: path.to_path_buf(),
-                message: "the Alembic reader is not built yet; convert the cache to PC2 or an OBJ folder".into(),
-            })
-        }
+        InputKind::Alembic => alembic::read_alembic(path, opts.fps, opts.abc_path.as_deref())?,
     };
     mesh.validate()?;
     Ok(mesh)

@@ -20,6 +20,14 @@ struct Expected {
     min_bones_used: usize,
     /// A cache holding the true positions when the input is not itself one.
     truth: Option<String>,
+    /// How far the reader may be from `truth`, as a fraction of the first frame's bounding
+    /// box diagonal.
+    #[serde(default = "default_truth_tolerance")]
+    truth_tolerance: f64,
+}
+
+fn default_truth_tolerance() -> f64 {
+    1e-6
 }
 
 fn run_case(name: &str) -> anyhow::Result<()> {
@@ -30,6 +38,7 @@ fn run_case(name: &str) -> anyhow::Result<()> {
         &ReadOptions {
             mesh: None,
             animation: None,
+            abc_path: None,
             fps: Some(exp.fps),
         },
     )?;
@@ -42,6 +51,7 @@ fn run_case(name: &str) -> anyhow::Result<()> {
             &ReadOptions {
                 mesh: None,
                 animation: None,
+                abc_path: None,
                 fps: Some(exp.fps),
             },
         )?;
@@ -50,9 +60,34 @@ fn run_case(name: &str) -> anyhow::Result<()> {
             .frames
             .iter()
             .zip(&mesh.frames)
-            .map(|(a, b)| (0..3).map(|c| (a[c] - b[c]).abs()).fold(0f32, f32::max))
-            .fold(0f32, f32::max);
-        assert!(worst < 1e-4, "{name}: reader differs from truth by {worst}");
+            .map(|(a, b)| (0..3).map(|c| (a[c] as f64 - b[c] as f64).powi(2)).sum::<f64>().sqrt())
+            .fold(0f64, f64::max);
+        let rest: Vec<glam::DVec3> = t.rest().iter().map(rigmo_converter::driver::to_dvec).collect();
+        let (lo, hi) = rigmo::metrics::bbox(&rest);
+        let diag = (hi - lo).length();
+        assert!(
+            worst <= exp.truth_tolerance * diag,
+            "{name}: reader differs from truth by {worst} ({:.3e} of the diagonal)",
+            worst / diag
+        );
+        // Same faces, same winding (each triangle up to rotation of its corners).
+        let canon = |tris: &[[u32; 3]]| {
+            let mut v: Vec<[u32; 3]> = tris
+                .iter()
+                .map(|t| {
+                    let r = (0..3).min_by_key(|&k| t[k]).unwrap();
+                    [t[r], t[(r + 1) % 3], t[(r + 2) % 3]]
+                })
+                .collect();
+            v.sort();
+            v
+        };
+        if !t.triangles.is_empty() {
+            assert!(
+                canon(&t.triangles) == canon(&mesh.triangles),
+                "{name}: triangles differ from the truth's mesh"
+            );
+        }
     }
     let opts = ConvertOptions {
         solver: rigmo::SolverConfig {
@@ -98,6 +133,11 @@ fn golden_fox_walk() -> anyhow::Result<()> {
 }
 
 #[test]
+fn golden_riggedsimple_abc() -> anyhow::Result<()> {
+    run_case("riggedsimple_abc")
+}
+
+#[test]
 fn golden_morphcube() -> anyhow::Result<()> {
     run_case("morphcube")
 }
@@ -111,5 +151,5 @@ fn every_golden_folder_has_a_test() {
         .map(|e| e.file_name().to_string_lossy().into_owned())
         .collect();
     names.sort();
-    assert_eq!(names, ["flag_md2", "fox_walk", "morphcube", "riggedsimple"]);
+    assert_eq!(names, ["flag_md2", "fox_walk", "morphcube", "riggedsimple", "riggedsimple_abc"]);
 }

@@ -107,7 +107,10 @@ fn skin_from_usd(d: &Dump) -> Vec<Vec<[f64; 3]>> {
             let local: Vec<DMat4> = (0..d.joints.len())
                 .map(|j| {
                     let q = d.rotations[t][j];
-                    DMat4::from_rotation_translation(DQuat::from_xyzw(q[0], q[1], q[2], q[3]).normalize(), DVec3::from(d.translations[t][j]))
+                    DMat4::from_rotation_translation(
+                        DQuat::from_xyzw(q[0], q[1], q[2], q[3]).normalize(),
+                        DVec3::from(d.translations[t][j]),
+                    )
                 })
                 .collect();
             let mut world = local.clone();
@@ -153,6 +156,7 @@ fn usd_and_gltf_reproduce_the_same_rig() -> anyhow::Result<()> {
         &ReadOptions {
             mesh: None,
             animation: None,
+            abc_path: None,
             fps: Some(30.0),
         },
     )?;
@@ -209,7 +213,9 @@ fn usd_and_gltf_reproduce_the_same_rig() -> anyhow::Result<()> {
         assert!(same, "{name} is not deterministic");
     }
     // Nothing but the outputs is left behind (no temp files or folders).
-    let mut left: Vec<String> = std::fs::read_dir(&tmp)?.map(|e| e.unwrap().file_name().to_string_lossy().into_owned()).collect();
+    let mut left: Vec<String> = std::fs::read_dir(&tmp)?
+        .map(|e| e.unwrap().file_name().to_string_lossy().into_owned())
+        .collect();
     left.sort();
     assert_eq!(left, ["again", "fox.usda", "fox.usdc", "fox.usdz"]);
     std::fs::remove_dir_all(&tmp)?;

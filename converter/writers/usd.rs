@@ -207,7 +207,9 @@ pub fn write_usd(path: &Path, scene: &UsdScene) -> Result<u64, ConvertError> {
 pub fn fix_zip_timestamps(zip: &mut [u8]) -> Result<(), String> {
     const DOS_DATE_1980_01_01: u16 = (1 << 5) | 1;
     let u16_at = |b: &[u8], o: usize| -> Result<u16, String> {
-        b.get(o..o + 2).map(|s| u16::from_le_bytes([s[0], s[1]])).ok_or_else(|| format!("truncated at byte {o}"))
+        b.get(o..o + 2)
+            .map(|s| u16::from_le_bytes([s[0], s[1]]))
+            .ok_or_else(|| format!("truncated at byte {o}"))
     };
     let u32_at = |b: &[u8], o: usize| -> Result<u32, String> {
         b.get(o..o + 4)
