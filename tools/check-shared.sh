@@ -1,12 +1,18 @@
 #!/usr/bin/env bash
-# Converts sequences of ../shared/data/sequences to .glb and .usda and scores both with the
-# independent judge (../shared/tools/score: Khronos glTF-Validator, its own glTF skinning
-# evaluator, usd-core's validators and UsdSkel skinning).
+# Converts inputs from ../shared/data and scores what rigmo writes with the independent
+# judge (../shared/tools/score: Khronos glTF-Validator, its own glTF skinning evaluator,
+# usd-core's validators and UsdSkel skinning).
 # Fails when a validator reports an error or warning, when rigmo's own metrics disagree with
 # the judge's, or when the glTF and USD paths disagree.
-# Usage: tools/check-shared.sh [SEQUENCE...]   (default: all sequences)
-#        tools/check-shared.sh --alembic       (every file of ../shared/data/alembic, scored
-#                                               against the sequence it was made from)
+#
+# Usage: tools/check-shared.sh [SEQUENCE...]   sequences' PC2 caches -> .glb + .usda (default: all)
+#        tools/check-shared.sh --alembic       every ../shared/data/alembic file, scored
+#                                              against the sequence it was made from
+#        tools/check-shared.sh --all           everything issue #2 names: every sequence as
+#                                              PC2 (-> .glb+.usda and .gltf+.usdc) and as an
+#                                              OBJ folder rigmo writes itself (rigmo cache),
+#                                              every animated glTF morph file (truth: rigmo
+#                                              cache of the same file), every Alembic file
 set -euo pipefail
 cd "$(dirname "$0")/.."
 shared=../shared
@@ -17,29 +23,57 @@ if [ ! -x "$venv/bin/python" ]; then
 fi
 export SKINSCORE_NODE_HOME=${SKINSCORE_NODE_HOME:-$HOME/.cache/skinscore}
 cargo build --release -q
+rigmo=./target/release/rigmo
 out=$(mktemp -d)
-# Each entry: INPUT|SEQUENCE (the input converted, the sequence it is scored against).
+trap 'rm -rf "$out"' EXIT
+
+# Each job: LABEL|INPUT|TRUTH_DIR|GLTF_EXT|USD_EXT|EXTRA_ARGS
 jobs=()
-if [ "${1:-}" = "--alembic" ]; then
+seq_job() { # sequence name, gltf ext, usd ext
+  jobs+=("$1.$2|$shared/data/sequences/$1/anim.pc2|$shared/data/sequences/$1|$2|$3|")
+}
+alembic_jobs() {
   for f in "$shared"/data/alembic/*.abc; do
     b=$(basename "$f" .abc)
-    [ "$b" = Bone_Anim ] && seq=dembones_bone || seq=$b
-    jobs+=("$f|$seq")
+    [ "$b" = Bone_Anim ] && s=dembones_bone || s=$b
+    jobs+=("$b.abc|$f|$shared/data/sequences/$s|glb|usda|")
   done
-else
-  seqs=("$@")
-  [ ${#seqs[@]} -gt 0 ] || seqs=($(ls "$shared/data/sequences"))
-  for s in "${seqs[@]}"; do jobs+=("$shared/data/sequences/$s/anim.pc2|$s"); done
-fi
-printf '%-20s %8s %10s %10s %10s %6s\n' sequence N "glTF E_RMS" "USD E_RMS" "max err" bones
+}
+case "${1:-}" in
+  --alembic) alembic_jobs ;;
+  --all)
+    for s in $(ls "$shared/data/sequences"); do
+      seq_job "$s" glb usda
+      seq_job "$s" gltf usdc
+      "$rigmo" cache "$shared/data/sequences/$s/anim.pc2" --format obj-folder -o "$out/objseq/$s" > /dev/null
+      jobs+=("$s.objfolder|$out/objseq/$s|$shared/data/sequences/$s|glb|usda|")
+    done
+    for f in $(find "$shared/data/gltf-morph" -name '*.gltf' -o -name '*.glb' | sort); do
+      b=$(basename "$f")
+      # A file without morph animation is refused with exit code 4, which is what it should do.
+      if ! "$rigmo" cache "$f" -o "$out/morph/$b" > /dev/null 2> "$out/morph-$b.err"; then
+        echo "$b: not converted (expected for a file without morph animation): $(cat "$out/morph-$b.err")"
+        continue
+      fi
+      jobs+=("$b|$f|$out/morph/$b|glb|usda|")
+    done
+    alembic_jobs
+    ;;
+  *)
+    seqs=("$@")
+    [ ${#seqs[@]} -gt 0 ] || seqs=($(ls "$shared/data/sequences"))
+    for s in "${seqs[@]}"; do seq_job "$s" glb usda; done
+    ;;
+esac
+
+printf '%-28s %8s %10s %10s %10s %6s\n' input N "glTF E_RMS" "USD E_RMS" "max err" bones
 for job in "${jobs[@]}"; do
-  input=${job%%|*}
-  s=${job##*|}
-  d="$shared/data/sequences/$s"
-  fps=$(python3 -c "import json,sys;print(json.load(open(sys.argv[1]))['fps'])" "$d/meta.json")
-  ./target/release/rigmo convert "$input" --fps "$fps" -q -o "$out/$s.glb" -o "$out/$s.usda" --report "$out/$s.report.json" > /dev/null
-  "$venv/bin/python" "$shared/tools/score" --truth "$d" --gltf "$out/$s.glb" --usd "$out/$s.usda" --json > "$out/$s.json"
-  python3 - "$out/$s.json" "$s" "$out/$s.report.json" <<'PY'
+  IFS='|' read -r label input truth gext uext extra <<< "$job"
+  fps=$(python3 -c "import json,sys;print(json.load(open(sys.argv[1]))['fps'])" "$truth/meta.json")
+  # shellcheck disable=SC2086
+  "$rigmo" convert "$input" --fps "$fps" $extra -q -o "$out/$label.$gext" -o "$out/$label.$uext" --report "$out/$label.report.json" > /dev/null
+  "$venv/bin/python" "$shared/tools/score" --truth "$truth" --gltf "$out/$label.$gext" --usd "$out/$label.$uext" --json > "$out/$label.json"
+  python3 - "$out/$label.json" "$label" "$out/$label.report.json" <<'PY'
 import json, sys
 r = json.load(open(sys.argv[1]))
 own = json.load(open(sys.argv[3]))["metrics"]
@@ -47,7 +81,7 @@ g = r["gltf"]
 v, m = g["validator"], g["numpy"]
 u = r["usd"]
 uc, um = u["checker"], u["metrics"]
-print(f"{sys.argv[2]:20s} {r['truth']['vertices']:>8} {m['E_RMS']:10.4f} {um['E_RMS']:10.4f} {m['max_vertex_error']:10.3f} {g['structure']['joints_used']:>6}"
+print(f"{sys.argv[2]:28s} {r['truth']['vertices']:>8} {m['E_RMS']:10.4f} {um['E_RMS']:10.4f} {m['max_vertex_error']:10.3f} {g['structure']['joints_used']:>6}"
       f"  validator errors={v.get('numErrors')} warnings={v.get('numWarnings')}"
       f"  usd checker errors={uc.get('numErrors')} warnings={uc.get('numWarnings')}")
 if not uc.get("ran") or uc["numErrors"] or uc["numWarnings"]:

@@ -49,6 +49,31 @@ pub enum Command {
     /// stage, peak memory. Nothing is written.
     #[command(after_help = AFTER_HELP)]
     Bench(BenchArgs),
+    /// Rewrite an input as a plain cache, exactly as the reader sees it (no rig): a sequence
+    /// folder (mesh.obj + anim.pc2 + meta.json with the fps) or an OBJ folder
+    /// (frame_NNN.obj). Turns Alembic or glTF morph animation into files any DCC reads,
+    /// and gives the truth a skinned result can be scored against.
+    #[command(after_help = AFTER_HELP)]
+    Cache(CacheArgs),
+}
+
+#[derive(Clone, Copy, Debug, ValueEnum, PartialEq)]
+pub enum CacheFormat {
+    /// mesh.obj + anim.pc2 + meta.json.
+    Sequence,
+    /// One OBJ file per frame.
+    ObjFolder,
+}
+
+#[derive(Args, Debug)]
+pub struct CacheArgs {
+    #[command(flatten)]
+    pub input: InputArgs,
+    /// Output folder (created if missing).
+    #[arg(short, long = "output", value_name = "DIR")]
+    pub output: PathBuf,
+    #[arg(long, value_enum, default_value_t = CacheFormat::Sequence)]
+    pub format: CacheFormat,
 }
 
 #[derive(Args, Debug)]
@@ -148,6 +173,7 @@ pub fn run(cli: Cli) -> Result<i32, ConvertError> {
         Command::Convert(args) => run_convert(args),
         Command::Inspect(args) => run_inspect(args),
         Command::Bench(args) => run_bench(args),
+        Command::Cache(args) => run_cache(args),
     }
 }
 
@@ -221,6 +247,55 @@ fn run_bench(args: BenchArgs) -> Result<i32, ConvertError> {
         );
     }
     Ok(if failed > 0 { exit_code::INVALID_INPUT } else { exit_code::OK })
+}
+
+fn run_cache(args: CacheArgs) -> Result<i32, ConvertError> {
+    let mesh = read(&args.input)?;
+    let out = &args.output;
+    std::fs::create_dir_all(out).map_err(|e| ConvertError::Write {
+        path: out.clone(),
+        message: e.to_string(),
+    })?;
+    match args.format {
+        CacheFormat::Sequence => {
+            writers::write_atomic(&out.join("mesh.obj"), cache::obj_text(mesh.rest(), &mesh.triangles).as_bytes())?;
+            writers::write_atomic(&out.join("anim.pc2"), &cache::pc2_bytes(mesh.vertices, mesh.frames.clone()))?;
+            let meta =
+                serde_json::json!({"fps": mesh.fps, "source": mesh.source.path, "format": mesh.source.format, "name": mesh.source.name});
+            let mut text = serde_json::to_vec_pretty(&meta).unwrap();
+            text.push(b'\n');
+            writers::write_atomic(&out.join("meta.json"), &text)?;
+        }
+        CacheFormat::ObjFolder => {
+            write_obj_folder(out, &mesh.frames, mesh.vertices, &mesh.triangles)?;
+        }
+    }
+    println!(
+        "{}: {} vertices, {} frames at {} fps -> {}",
+        mesh.source.path.display(),
+        mesh.vertices,
+        mesh.frame_count(),
+        mesh.fps,
+        out.display()
+    );
+    Ok(exit_code::OK)
+}
+
+/// Writes `frame_NNN.obj` files (zero-padded so every tool sorts them in order).
+fn write_obj_folder(dir: &Path, frames: &[[f32; 3]], n: usize, triangles: &[[u32; 3]]) -> Result<usize, ConvertError> {
+    std::fs::create_dir_all(dir).map_err(|e| ConvertError::Write {
+        path: dir.to_path_buf(),
+        message: e.to_string(),
+    })?;
+    let t_count = frames.len() / n.max(1);
+    let digits = (t_count.max(1) as f64).log10().floor() as usize + 1;
+    let mut total = 0;
+    for t in 0..t_count {
+        let text = cache::obj_text(&frames[t * n..(t + 1) * n], triangles);
+        writers::write_atomic(&dir.join(format!("frame_{t:0digits$}.obj")), text.as_bytes())?;
+        total += text.len();
+    }
+    Ok(total)
 }
 
 fn read(args: &InputArgs) -> Result<AnimatedMesh, ConvertError> {
@@ -459,20 +534,6 @@ fn write_output(path: &Path, kind: OutputKind, mesh: &AnimatedMesh, c: &Converte
             writers::write_atomic(path, &bytes)?;
             Ok(bytes.len())
         }
-        OutputKind::ObjFolder => {
-            std::fs::create_dir_all(path).map_err(|e| ConvertError::Write {
-                path: path.to_path_buf(),
-                message: e.to_string(),
-            })?;
-            let frames = cache::reconstruct(&c.rest, &c.rig);
-            let mut total = 0;
-            let digits = (mesh.frame_count().max(1) as f64).log10().floor() as usize + 1;
-            for t in 0..mesh.frame_count() {
-                let text = cache::obj_text(&frames[t * mesh.vertices..(t + 1) * mesh.vertices], &mesh.triangles);
-                writers::write_atomic(&path.join(format!("frame_{t:0digits$}.obj")), text.as_bytes())?;
-                total += text.len();
-            }
-            Ok(total)
-        }
+        OutputKind::ObjFolder => write_obj_folder(path, &cache::reconstruct(&c.rest, &c.rig), mesh.vertices, &mesh.triangles),
     }
 }
