@@ -5,8 +5,11 @@ pub mod driver;
 pub mod error;
 pub mod ir;
 pub mod readers;
+pub mod report;
+pub mod settings;
 pub mod writers;
 
 pub use driver::{convert, ConvertOptions, Converted};
 pub use error::{exit_code, ConvertError};
 pub use ir::{AnimatedMesh, SourceInfo};
+pub use settings::Settings;

@@ -5,7 +5,7 @@ use rigmo_converter::writers::{
     self, cache,
     gltf::{GltfOptions, WeightEncoding},
 };
-use rigmo_converter::{convert, exit_code, AnimatedMesh, ConvertError, ConvertOptions, Converted};
+use rigmo_converter::{convert, exit_code, report, AnimatedMesh, ConvertError, ConvertOptions, Converted, Settings};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -55,6 +55,9 @@ pub enum Command {
     /// and gives the truth a skinned result can be scored against.
     #[command(after_help = AFTER_HELP)]
     Cache(CacheArgs),
+    /// Show the effective conversion settings: `rigmo config --print [--config FILE] [flags]`.
+    #[command(after_help = AFTER_HELP)]
+    Config(ConfigArgs),
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq)]
@@ -119,47 +122,129 @@ pub enum WeightsArg {
     U16,
 }
 
+/// Settings flags, shared by `convert` and `config --print`. Each one overrides the
+/// `--config` file, which overrides the defaults.
+#[derive(Args, Debug, Default)]
+pub struct SettingsArgs {
+    /// Pipeline preset (TOML or JSON; schemas/config.schema.json). Flags override it.
+    #[arg(long, value_name = "FILE")]
+    pub config: Option<PathBuf>,
+    /// Bones requested (K). Fewer are used only when more cannot lower the error. [default: 32]
+    #[arg(long)]
+    pub bones: Option<usize>,
+    /// Influences per vertex (1-4). [default: 4]
+    #[arg(long)]
+    pub max_influences: Option<usize>,
+    /// Maximum solver iterations. [default: 30]
+    #[arg(long)]
+    pub iterations: Option<usize>,
+    /// Stop when E_RMS improves by less than this fraction for --patience iterations. [default: 0.001]
+    #[arg(long)]
+    pub tolerance: Option<f64>,
+    /// [default: 3]
+    #[arg(long)]
+    pub patience: Option<usize>,
+    /// Seed for the cluster-splitting choice; the same seed gives the same bytes. [default: 0]
+    #[arg(long)]
+    pub seed: Option<u64>,
+    /// Independent initialisations tried (each a short pilot solve); the best is kept. [default: 3]
+    #[arg(long)]
+    pub restarts: Option<usize>,
+    /// Skin weight encoding (normalised integers in glTF; USD gets the same values). [default: u16]
+    #[arg(long, value_enum)]
+    pub weights: Option<WeightsArg>,
+    /// Batch mode: formats written for each asset, comma-separated (glb, gltf, usda, usdc,
+    /// usdz, pc2). [default: glb]
+    #[arg(long, value_delimiter = ',')]
+    pub formats: Option<Vec<String>>,
+    /// Batch mode: assets converted at once. Output does not depend on it. [default: cores]
+    #[arg(long)]
+    pub jobs: Option<usize>,
+}
+
+impl SettingsArgs {
+    /// Defaults, then the config file, then the flags.
+    pub fn resolve(&self, fps: Option<f64>) -> Result<Settings, ConvertError> {
+        let mut s = match &self.config {
+            Some(p) => Settings::load(p)?,
+            None => Settings::default(),
+        };
+        macro_rules! take {
+            ($field:ident, $target:expr) => {
+                if let Some(v) = self.$field.clone() {
+                    $target = v;
+                }
+            };
+        }
+        take!(bones, s.solver.bones);
+        take!(max_influences, s.solver.max_influences);
+        take!(iterations, s.solver.iterations);
+        take!(tolerance, s.solver.tolerance);
+        take!(patience, s.solver.patience);
+        take!(seed, s.solver.seed);
+        take!(restarts, s.solver.restarts);
+        take!(formats, s.formats);
+        if let Some(w) = self.weights {
+            s.weights = match w {
+                WeightsArg::U8 => WeightEncoding::U8,
+                WeightsArg::U16 => WeightEncoding::U16,
+            };
+        }
+        if self.jobs.is_some() {
+            s.jobs = self.jobs;
+        }
+        if fps.is_some() {
+            s.fps = fps;
+        }
+        s.check(self.config.as_deref().unwrap_or(Path::new("command line")))?;
+        Ok(s)
+    }
+}
+
 #[derive(Args, Debug)]
 pub struct ConvertArgs {
     #[command(flatten)]
     pub input: InputArgs,
     /// Output file(s); the format follows the extension: .glb, .gltf (+ .bin beside it),
-    /// .usda/.usdc/.usd/.usdz (UsdSkel, needs usd-core), .pc2 (the skinned reconstruction as a point cache), or a path without extension for
-    /// an OBJ folder of the reconstruction. May be repeated.
-    #[arg(short, long = "output", value_name = "OUTPUT", required = true)]
+    /// .usda/.usdc/.usd/.usdz (UsdSkel, needs usd-core), .pc2 (the skinned reconstruction
+    /// as a point cache), or a path without extension for an OBJ folder of the
+    /// reconstruction. May be repeated. Batch mode (INPUT is a folder of assets): one
+    /// output folder, mirrored from INPUT.
+    #[arg(short, long = "output", value_name = "OUTPUT", required_unless_present = "deps")]
     pub outputs: Vec<PathBuf>,
-    /// Bones requested (K). Fewer are used only when more cannot lower the error.
-    #[arg(long, default_value_t = 32)]
-    pub bones: usize,
-    /// Influences per vertex (1-4).
-    #[arg(long, default_value_t = 4)]
-    pub max_influences: usize,
-    /// Maximum solver iterations.
-    #[arg(long, default_value_t = 30)]
-    pub iterations: usize,
-    /// Stop when E_RMS improves by less than this fraction for --patience iterations.
-    #[arg(long, default_value_t = 1e-3)]
-    pub tolerance: f64,
-    #[arg(long, default_value_t = 3)]
-    pub patience: usize,
-    /// Seed for the cluster-splitting choice; the same seed gives the same bytes.
-    #[arg(long, default_value_t = 0)]
-    pub seed: u64,
-    /// Independent initialisations tried (each a short pilot solve); the best is kept.
-    #[arg(long, default_value_t = 3)]
-    pub restarts: usize,
-    /// Worker threads (default: all cores). Output does not depend on it.
+    #[command(flatten)]
+    pub settings: SettingsArgs,
+    /// Worker threads for the solver (default: all cores). Output does not depend on it.
     #[arg(long)]
     pub threads: Option<usize>,
-    /// Skin weight encoding in glTF (normalised integers).
-    #[arg(long, value_enum, default_value_t = WeightsArg::U16)]
-    pub weights: WeightsArg,
-    /// Write a JSON report of the conversion (input, options, bones, error, sizes, timings).
+    /// Write a JSON report (schemas/report.schema.json): input with content hash, settings,
+    /// bones, error, sizes, timings, peak memory. For a batch: every input, failed ones
+    /// with their reason.
     #[arg(long, value_name = "REPORT.json")]
     pub report: Option<PathBuf>,
-    /// No progress output.
-    #[arg(short, long)]
+    /// Print the files the outputs depend on (Makefile depfile syntax) and exit.
+    #[arg(long)]
+    pub deps: bool,
+    /// Batch mode: convert even assets whose outputs are up to date.
+    #[arg(long)]
+    pub force: bool,
+    /// Only errors on stderr (no progress, no log lines).
+    #[arg(short, long, conflicts_with = "verbose")]
     pub quiet: bool,
+    /// More log lines (per-stage timings, solver iterations).
+    #[arg(short, long)]
+    pub verbose: bool,
+}
+
+#[derive(Args, Debug)]
+pub struct ConfigArgs {
+    /// Print the effective settings (defaults, then --config, then flags) as TOML.
+    #[arg(long, required = true)]
+    pub print: bool,
+    #[command(flatten)]
+    pub settings: SettingsArgs,
+    #[arg(long, value_name = "F")]
+    pub fps: Option<f64>,
 }
 
 #[derive(Args, Debug)]
@@ -174,15 +259,11 @@ pub fn run(cli: Cli) -> Result<i32, ConvertError> {
         Command::Inspect(args) => run_inspect(args),
         Command::Bench(args) => run_bench(args),
         Command::Cache(args) => run_cache(args),
+        Command::Config(args) => {
+            print!("{}", args.settings.resolve(args.fps)?.to_toml());
+            Ok(exit_code::OK)
+        }
     }
-}
-
-/// Peak resident memory of this process in MiB (Linux; `None` elsewhere).
-fn peak_memory_mib() -> Option<f64> {
-    let status = std::fs::read_to_string("/proc/self/status").ok()?;
-    let line = status.lines().find(|l| l.starts_with("VmHWM:"))?;
-    let kb: f64 = line.split_whitespace().nth(1)?.parse().ok()?;
-    Some(kb / 1024.0)
 }
 
 fn run_bench(args: BenchArgs) -> Result<i32, ConvertError> {
@@ -243,7 +324,7 @@ fn run_bench(args: BenchArgs) -> Result<i32, ConvertError> {
             read_s,
             c.seconds_solve,
             c.seconds_metrics,
-            peak_memory_mib().unwrap_or(f64::NAN)
+            report::peak_memory_mib().unwrap_or(f64::NAN)
         );
     }
     Ok(if failed > 0 { exit_code::INVALID_INPUT } else { exit_code::OK })
@@ -362,7 +443,7 @@ fn run_inspect(args: InspectArgs) -> Result<i32, ConvertError> {
 }
 
 #[derive(Clone, Copy, PartialEq, Debug)]
-enum OutputKind {
+pub(crate) enum OutputKind {
     Glb,
     Gltf,
     Pc2,
@@ -370,7 +451,7 @@ enum OutputKind {
     Usd,
 }
 
-fn output_kind(path: &Path) -> Result<OutputKind, ConvertError> {
+pub(crate) fn output_kind(path: &Path) -> Result<OutputKind, ConvertError> {
     let ext = path.extension().map(|e| e.to_string_lossy().to_ascii_lowercase());
     match ext.as_deref() {
         Some("glb") => Ok(OutputKind::Glb),
@@ -385,7 +466,7 @@ fn output_kind(path: &Path) -> Result<OutputKind, ConvertError> {
     }
 }
 
-fn bad_arg(path: &Path, reason: &str) -> ConvertError {
+pub(crate) fn bad_arg(path: &Path, reason: &str) -> ConvertError {
     ConvertError::Rig {
         path: path.to_path_buf(),
         source: rigmo::RigError::InvalidOption {
@@ -395,109 +476,198 @@ fn bad_arg(path: &Path, reason: &str) -> ConvertError {
     }
 }
 
-fn run_convert(args: ConvertArgs) -> Result<i32, ConvertError> {
-    let kinds: Vec<OutputKind> = args.outputs.iter().map(|p| output_kind(p)).collect::<Result<_, _>>()?;
-    for out in &args.outputs {
+/// Logs go to stderr through `tracing`; stdout carries only results.
+fn init_logging(quiet: bool, verbose: bool) {
+    let level = if quiet {
+        tracing::Level::ERROR
+    } else if verbose {
+        tracing::Level::DEBUG
+    } else {
+        tracing::Level::INFO
+    };
+    let _ = tracing_subscriber::fmt()
+        .with_writer(std::io::stderr)
+        .with_max_level(level)
+        .without_time()
+        .with_target(false)
+        .with_ansi(std::io::stderr().is_terminal())
+        .try_init();
+}
+
+pub(crate) fn read_options(input: &InputArgs, settings: &Settings) -> ReadOptions {
+    ReadOptions {
+        mesh: input.mesh.clone(),
+        fps: settings.fps,
+        animation: input.animation,
+        abc_path: input.abc_path.clone(),
+    }
+}
+
+/// A folder is a batch when it is not itself one asset (an OBJ folder, or a folder with
+/// one cache and its mesh).
+pub(crate) fn is_batch(input: &Path) -> bool {
+    input.is_dir()
+        && !matches!(readers::cache_in_folder(input), Ok(Some(_)))
+        && readers::objseq::frame_files(input).map(|f| f.is_empty()).unwrap_or(true)
+}
+
+/// Makefile depfile syntax: `out1 out2: dep1 dep2` (spaces in names escaped).
+pub(crate) fn depfile_line(outputs: &[PathBuf], deps: &[PathBuf]) -> String {
+    let esc = |p: &PathBuf| p.display().to_string().replace(' ', "\\ ");
+    format!(
+        "{}: {}",
+        outputs.iter().map(esc).collect::<Vec<_>>().join(" "),
+        deps.iter().map(esc).collect::<Vec<_>>().join(" ")
+    )
+}
+
+pub(crate) fn check_outputs(input: &Path, outputs: &[PathBuf]) -> Result<Vec<OutputKind>, ConvertError> {
+    let kinds: Vec<OutputKind> = outputs.iter().map(|p| output_kind(p)).collect::<Result<_, _>>()?;
+    for out in outputs {
         if out
             .canonicalize()
             .ok()
-            .is_some_and(|o| args.input.input.canonicalize().ok().is_some_and(|i| i == o))
+            .is_some_and(|o| input.canonicalize().ok().is_some_and(|i| i == o))
         {
             return Err(bad_arg(out, "output would overwrite the input"));
         }
     }
     if let Some(i) = kinds.iter().position(|k| *k == OutputKind::Usd) {
-        writers::usd::check_available(&args.outputs[i])?;
+        writers::usd::check_available(&outputs[i])?;
     }
-    if let Some(n) = args.threads {
-        let _ = rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global();
-    }
+    Ok(kinds)
+}
+
+/// Reads, solves, writes every output, and returns the report. `progress` sees the solver.
+pub(crate) fn convert_asset(
+    input: &Path,
+    read_opts: &ReadOptions,
+    outputs: &[PathBuf],
+    kinds: &[OutputKind],
+    settings: &Settings,
+    hash: &str,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<serde_json::Value, ConvertError> {
     let t0 = Instant::now();
-    let mesh = read(&args.input)?;
+    let mesh = readers::read_input(input, read_opts)?;
     let seconds_read = t0.elapsed().as_secs_f64();
-    let opts = ConvertOptions {
-        solver: SolverConfig {
-            bones: args.bones,
-            max_influences: args.max_influences,
-            iterations: args.iterations,
-            tolerance: args.tolerance,
-            patience: args.patience,
-            seed: args.seed,
-            restarts: args.restarts,
-            ..SolverConfig::default()
-        },
-        ..ConvertOptions::default()
-    };
-    let show = !args.quiet && std::io::stderr().is_terminal();
-    let verbose = !args.quiet;
-    if verbose {
-        eprintln!(
-            "rigmo: {} ({}): {} vertices, {} frames at {} fps",
-            mesh.source.path.display(),
-            mesh.source.format,
-            mesh.vertices,
-            mesh.frame_count(),
-            mesh.fps
-        );
-        for w in &mesh.source.warnings {
-            eprintln!("rigmo: warning: {w}");
-        }
+    tracing::debug!(
+        "{} ({}): {} vertices, {} frames at {} fps, read in {seconds_read:.3} s",
+        mesh.source.path.display(),
+        mesh.source.format,
+        mesh.vertices,
+        mesh.frame_count(),
+        mesh.fps
+    );
+    for w in &mesh.source.warnings {
+        tracing::warn!("{}: {w}", mesh.source.path.display());
     }
-    let mut progress = |p: Progress| {
-        if !show {
-            return;
-        }
-        match p {
-            Progress::Clustering { clusters, target } => eprint!("\rrigmo: clustering {clusters}/{target} parts      "),
-            Progress::Iteration { iteration, of, e_rms } => eprint!("\rrigmo: solving {iteration}/{of}  E_RMS {e_rms:.4}      "),
-        }
-    };
-    let converted = convert(&mesh, &opts, &mut progress)?;
-    if show {
-        eprintln!();
-    }
+    let converted = convert(&mesh, &settings.convert_options(), progress)?;
     let t1 = Instant::now();
     let gltf_opts = GltfOptions {
-        weights: match args.weights {
-            WeightsArg::U8 => WeightEncoding::U8,
-            WeightsArg::U16 => WeightEncoding::U16,
-        },
+        weights: settings.weights,
         generator: format!("rigmo {}", env!("CARGO_PKG_VERSION")),
     };
     let mut written = Vec::new();
-    for (path, kind) in args.outputs.iter().zip(&kinds) {
-        let size = write_output(path, *kind, &mesh, &converted, &gltf_opts)?;
-        written.push(serde_json::json!({"path": path, "bytes": size}));
-    }
-    let seconds_write = t1.elapsed().as_secs_f64();
-    let m = &converted.metrics;
-    println!(
-        "{}: {} bones ({} requested), E_RMS {:.4}, max {:.3}, {} iterations, {:.2} s",
-        mesh.source.path.display(),
-        converted.solve.bones_used,
-        converted.solve.bones_requested,
-        m.e_rms,
-        m.max_error,
-        converted.solve.iterations,
-        converted.seconds_solve
-    );
-    if let Some(report) = &args.report {
-        let raw_bytes = mesh.frames.len() * 12;
-        let value = serde_json::json!({
-            "tool": {"name": "rigmo", "version": env!("CARGO_PKG_VERSION")},
-            "input": {"path": mesh.source.path, "format": mesh.source.format, "vertices": mesh.vertices, "frames": mesh.frame_count(), "fps": mesh.fps, "files": mesh.source.files},
-            "options": opts,
-            "bones": {"requested": converted.solve.bones_requested, "used": converted.solve.bones_used, "pruned": converted.solve.bones_pruned, "reseeded": converted.solve.bones_reseeded},
-            "influences": {"max": converted.rig.max_influences_used()},
-            "solver": {"iterations": converted.solve.iterations, "e_rms_history": converted.solve.e_rms_history},
-            "metrics": m,
-            "sizes": {"raw_cache_bytes": raw_bytes, "outputs": written},
-            "seconds": {"read": seconds_read, "solve": converted.seconds_solve, "metrics": converted.seconds_metrics, "write": seconds_write},
-            "warnings": mesh.source.warnings,
+    for (path, kind) in outputs.iter().zip(kinds) {
+        let bytes = write_output(path, *kind, &mesh, &converted, &gltf_opts)?;
+        let format = match kind {
+            OutputKind::ObjFolder => "obj-folder".to_string(),
+            _ => path
+                .extension()
+                .map(|e| e.to_string_lossy().to_ascii_lowercase())
+                .unwrap_or_default(),
+        };
+        written.push(report::OutputInfo {
+            path: path.clone(),
+            format,
+            bytes: bytes as u64,
         });
-        let mut text = serde_json::to_vec_pretty(&value).unwrap();
-        text.push(b'\n');
-        writers::write_atomic(report, &text)?;
+    }
+    let timings = report::Timings {
+        read: seconds_read,
+        solve: converted.seconds_solve,
+        metrics: converted.seconds_metrics,
+        write: t1.elapsed().as_secs_f64(),
+    };
+    Ok(report::asset_report(
+        &mesh,
+        settings,
+        &converted,
+        &written,
+        hash,
+        &timings,
+        report::peak_memory_mib(),
+    ))
+}
+
+pub(crate) fn summary_line(r: &serde_json::Value) -> String {
+    format!(
+        "{}: {} bones ({} requested), E_RMS {:.4}, max {:.3}, {} iterations, {:.2} s",
+        r["input"]["path"].as_str().unwrap_or("?"),
+        r["bones"]["used"],
+        r["bones"]["requested"],
+        r["metrics"]["e_rms"].as_f64().unwrap_or(f64::NAN),
+        r["metrics"]["max_error"].as_f64().unwrap_or(f64::NAN),
+        r["solver"]["iterations"],
+        r["seconds"]["solve"].as_f64().unwrap_or(f64::NAN)
+    )
+}
+
+/// A progress bar on stderr when it is a terminal and not `--quiet`; hidden otherwise.
+pub(crate) fn progress_bar(quiet: bool, len: u64) -> indicatif::ProgressBar {
+    if quiet || !std::io::stderr().is_terminal() {
+        return indicatif::ProgressBar::hidden();
+    }
+    let bar = indicatif::ProgressBar::new(len);
+    bar.set_style(
+        indicatif::ProgressStyle::with_template("{spinner} [{bar:30}] {pos}/{len} {msg}")
+            .unwrap()
+            .progress_chars("=> "),
+    );
+    bar
+}
+
+fn run_convert(args: ConvertArgs) -> Result<i32, ConvertError> {
+    init_logging(args.quiet, args.verbose);
+    let settings = args.settings.resolve(args.input.fps)?;
+    if let Some(n) = args.threads {
+        let _ = rayon::ThreadPoolBuilder::new().num_threads(n.max(1)).build_global();
+    }
+    if is_batch(&args.input.input) {
+        return crate::batch::run(&args, &settings);
+    }
+    let read_opts = read_options(&args.input, &settings);
+    let deps = readers::dependencies(&args.input.input, &read_opts)?;
+    if args.deps {
+        println!("{}", depfile_line(&args.outputs, &deps));
+        return Ok(exit_code::OK);
+    }
+    let kinds = check_outputs(&args.input.input, &args.outputs)?;
+    let hash = report::content_hash(&deps, &settings)?;
+    let bar = progress_bar(args.quiet, settings.solver.iterations as u64);
+    let mut progress = |p: Progress| match p {
+        Progress::Clustering { clusters, target } => bar.set_message(format!("clustering {clusters}/{target} parts")),
+        Progress::Iteration { iteration, of, e_rms } => {
+            bar.set_length(of as u64);
+            bar.set_position(iteration as u64);
+            bar.set_message(format!("solving, E_RMS {e_rms:.4}"));
+        }
+    };
+    let result = convert_asset(
+        &args.input.input,
+        &read_opts,
+        &args.outputs,
+        &kinds,
+        &settings,
+        &hash,
+        &mut progress,
+    );
+    bar.finish_and_clear();
+    let value = result?;
+    println!("{}", summary_line(&value));
+    if let Some(path) = &args.report {
+        writers::write_atomic(path, &report::to_bytes(&value))?;
     }
     Ok(exit_code::OK)
 }

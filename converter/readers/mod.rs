@@ -208,3 +208,111 @@ fn read_mdd_with_mesh(path: &Path, opts: &ReadOptions) -> Result<AnimatedMesh, C
         },
     })
 }
+
+/// The files a conversion of `path` reads, in a fixed order: what `rigmo convert --deps`
+/// prints for build systems, and what the content hash covers. Found without decoding the
+/// animation, so an up-to-date check stays cheap.
+pub fn dependencies(path: &Path, opts: &ReadOptions) -> Result<Vec<PathBuf>, ConvertError> {
+    if path.is_dir() {
+        if let Some((cache, _)) = cache_in_folder(path)? {
+            return dependencies(&cache, opts);
+        }
+        return objseq::frame_files(path);
+    }
+    Ok(match detect(path)? {
+        InputKind::ObjFolder => objseq::frame_files(path)?,
+        InputKind::Pc2 | InputKind::Mdd => vec![path.to_path_buf(), topology_path(path, opts)],
+        InputKind::Gltf => {
+            let mut files = vec![path.to_path_buf()];
+            let is_glb = std::fs::read(path)
+                .map(|b| b.starts_with(b"glTF"))
+                .map_err(|e| ConvertError::io(path, e))?;
+            if !is_glb {
+                let text = std::fs::read(path).map_err(|e| ConvertError::io(path, e))?;
+                let doc: serde_json::Value = serde_json::from_slice(&text).map_err(|e| ConvertError::Parse {
+                    path: path.to_path_buf(),
+                    line: e.line(),
+                    message: e.to_string(),
+                })?;
+                // Buffers are read; images are not (the converter ignores materials).
+                for b in doc["buffers"].as_array().into_iter().flatten() {
+                    if let Some(uri) = b["uri"].as_str().filter(|u| !u.starts_with("data:")) {
+                        files.push(path.with_file_name(uri));
+                    }
+                }
+            }
+            files
+        }
+        InputKind::Alembic => vec![path.to_path_buf()],
+    })
+}
+
+/// One convertible asset found below a batch folder.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Asset {
+    /// What `read_input` takes: a cache file, an OBJ folder, a glTF or Alembic file.
+    pub input: PathBuf,
+    /// The path below the batch root the outputs mirror, without extension.
+    pub relative_stem: PathBuf,
+}
+
+/// Every supported asset below `root`, sorted by path: each `.pc2`/`.mdd` cache (with the
+/// `mesh.obj` beside it), each folder of `.obj` frames that holds no cache, each
+/// `.gltf`/`.glb` and `.abc` file. `exclude` (the batch output folder) is not entered.
+pub fn discover_assets(root: &Path, exclude: Option<&Path>) -> Result<Vec<Asset>, ConvertError> {
+    let exclude = exclude.and_then(|e| e.canonicalize().ok());
+    let mut assets = Vec::new();
+    let walker = walkdir::WalkDir::new(root)
+        .sort_by_file_name()
+        .into_iter()
+        .filter_entry(|e| !(e.file_type().is_dir() && exclude.as_ref().is_some_and(|x| e.path().canonicalize().ok().as_ref() == Some(x))));
+    for entry in walker {
+        let entry = entry.map_err(|e| ConvertError::Io {
+            path: e.path().unwrap_or(root).to_path_buf(),
+            source: e.into_io_error().unwrap_or_else(|| std::io::Error::other("walk failed")),
+        })?;
+        if !entry.file_type().is_dir() {
+            continue;
+        }
+        let dir = entry.path();
+        let mut files: Vec<PathBuf> = std::fs::read_dir(dir)
+            .map_err(|e| ConvertError::io(dir, e))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.is_file())
+            .collect();
+        files.sort();
+        let ext = |p: &Path| p.extension().map(|e| e.to_string_lossy().to_ascii_lowercase()).unwrap_or_default();
+        let rel = |p: &Path| p.strip_prefix(root).unwrap_or(p).to_path_buf();
+        let caches: Vec<&PathBuf> = files.iter().filter(|p| matches!(ext(p).as_str(), "pc2" | "mdd")).collect();
+        if caches.is_empty() && files.iter().any(|p| ext(p) == "obj") && dir != root {
+            assets.push(Asset {
+                input: dir.to_path_buf(),
+                relative_stem: rel(dir),
+            });
+        }
+        for f in &files {
+            if matches!(ext(f).as_str(), "pc2" | "mdd" | "gltf" | "glb" | "abc") {
+                assets.push(Asset {
+                    input: f.clone(),
+                    relative_stem: rel(&f.with_extension("")),
+                });
+            }
+        }
+    }
+    // Two inputs with one stem (a.gltf beside a.abc) keep their own extension in the name.
+    let mut counts = std::collections::HashMap::new();
+    for a in &assets {
+        *counts.entry(a.relative_stem.clone()).or_insert(0) += 1;
+    }
+    for a in &mut assets {
+        if counts[&a.relative_stem] > 1 {
+            if let Some(e) = a.input.extension() {
+                let mut s = a.relative_stem.clone().into_os_string();
+                s.push(format!("_{}", e.to_string_lossy()));
+                a.relative_stem = PathBuf::from(s);
+            }
+        }
+    }
+    assets.sort_by(|a, b| a.input.cmp(&b.input));
+    Ok(assets)
+}

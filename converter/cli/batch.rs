@@ -1,0 +1,168 @@
+//! Batch mode: `rigmo convert DIR -o OUTDIR` converts every asset below DIR into a mirror
+//! of its layout, in parallel, skipping assets whose outputs are up to date, and carrying
+//! on past a bad file.
+
+use crate::commands::{check_outputs, convert_asset, depfile_line, output_kind, progress_bar, read_options, summary_line, ConvertArgs};
+use rayon::prelude::*;
+use rigmo_converter::readers::{self, Asset};
+use rigmo_converter::{exit_code, report, ConvertError, Settings};
+use serde_json::{json, Value};
+use std::path::{Path, PathBuf};
+
+enum Outcome {
+    Converted(Value),
+    UpToDate,
+    Failed(String),
+}
+
+struct Planned {
+    asset: Asset,
+    outputs: Vec<PathBuf>,
+    report_path: PathBuf,
+}
+
+fn plan(asset: Asset, out_dir: &Path, settings: &Settings) -> Planned {
+    let base = out_dir.join(&asset.relative_stem);
+    let with_ext = |ext: &str| {
+        let mut s = base.clone().into_os_string();
+        s.push(format!(".{ext}"));
+        PathBuf::from(s)
+    };
+    Planned {
+        outputs: settings.formats.iter().map(|f| with_ext(f)).collect(),
+        report_path: with_ext("report.json"),
+        asset,
+    }
+}
+
+fn convert_planned(p: &Planned, args: &ConvertArgs, settings: &Settings) -> Result<Outcome, ConvertError> {
+    let read_opts = read_options(&args.input, settings);
+    let deps = readers::dependencies(&p.asset.input, &read_opts)?;
+    let hash = report::content_hash(&deps, settings)?;
+    let fresh =
+        !args.force && p.outputs.iter().all(|o| o.exists()) && report::recorded_hash(&p.report_path).as_deref() == Some(hash.as_str());
+    if fresh {
+        return Ok(Outcome::UpToDate);
+    }
+    let kinds = p.outputs.iter().map(|o| output_kind(o)).collect::<Result<Vec<_>, _>>()?;
+    if let Some(dir) = p.report_path.parent() {
+        std::fs::create_dir_all(dir).map_err(|e| ConvertError::Write {
+            path: dir.to_path_buf(),
+            message: e.to_string(),
+        })?;
+    }
+    let value = convert_asset(&p.asset.input, &read_opts, &p.outputs, &kinds, settings, &hash, &mut |_| {})?;
+    // The per-asset report is what the next run's up-to-date check reads.
+    rigmo_converter::writers::write_atomic(&p.report_path, &report::to_bytes(&value))?;
+    Ok(Outcome::Converted(value))
+}
+
+pub fn run(args: &ConvertArgs, settings: &Settings) -> Result<i32, ConvertError> {
+    let root = &args.input.input;
+    let out_dir = match args.outputs.as_slice() {
+        [one] => one.clone(),
+        [] if args.deps => PathBuf::from("."),
+        _ => {
+            return Err(crate::commands::bad_arg(
+                root,
+                "batch mode (INPUT is a folder of assets) takes one -o: the output folder",
+            ))
+        }
+    };
+    if out_dir
+        .extension()
+        .is_some_and(|e| rigmo_converter::settings::FORMATS.iter().any(|f| e.eq_ignore_ascii_case(f)))
+    {
+        return Err(crate::commands::bad_arg(
+            &out_dir,
+            "batch mode writes into a folder; give a folder path, and --formats for the file types",
+        ));
+    }
+    let assets = readers::discover_assets(root, Some(&out_dir))?;
+    if assets.is_empty() {
+        return Err(ConvertError::invalid(
+            root,
+            "holds no convertible asset (.pc2/.mdd + mesh.obj, OBJ folders, .gltf/.glb, .abc)",
+        ));
+    }
+    let planned: Vec<Planned> = assets.into_iter().map(|a| plan(a, &out_dir, settings)).collect();
+    if args.deps {
+        let read_opts = read_options(&args.input, settings);
+        for p in &planned {
+            let deps = readers::dependencies(&p.asset.input, &read_opts)?;
+            println!("{}", depfile_line(&p.outputs, &deps));
+        }
+        return Ok(exit_code::OK);
+    }
+    // Fail before any work when an output kind cannot be written at all (usd-core missing).
+    if let Some(first) = planned.first() {
+        check_outputs(&first.asset.input, &first.outputs)?;
+    }
+    let jobs = settings
+        .jobs
+        .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(jobs)
+        .build()
+        .map_err(|e| ConvertError::Write {
+            path: out_dir.clone(),
+            message: format!("cannot start {jobs} workers: {e}"),
+        })?;
+    let bar = progress_bar(args.quiet, planned.len() as u64);
+    let outcomes: Vec<Outcome> = pool.install(|| {
+        planned
+            .par_iter()
+            .map(|p| {
+                let o = convert_planned(p, args, settings).unwrap_or_else(|e| Outcome::Failed(e.to_string()));
+                match &o {
+                    Outcome::Converted(v) => tracing::info!("{}", summary_line(v)),
+                    Outcome::UpToDate => tracing::info!("{}: up to date", p.asset.input.display()),
+                    Outcome::Failed(why) => tracing::error!("{why}"),
+                }
+                bar.inc(1);
+                o
+            })
+            .collect()
+    });
+    bar.finish_and_clear();
+
+    let mut entries = Vec::new();
+    let (mut converted, mut fresh, mut failed) = (0, 0, 0);
+    for (p, o) in planned.iter().zip(&outcomes) {
+        let (status, error, asset_report) = match o {
+            Outcome::Converted(v) => {
+                converted += 1;
+                ("converted", Value::Null, v.clone())
+            }
+            Outcome::UpToDate => {
+                fresh += 1;
+                ("up-to-date", Value::Null, Value::Null)
+            }
+            Outcome::Failed(why) => {
+                failed += 1;
+                ("failed", json!(why), Value::Null)
+            }
+        };
+        println!("{status:10} {}", p.asset.input.display());
+        entries.push(json!({
+            "input": p.asset.input, "status": status, "outputs": p.outputs,
+            "report_file": p.report_path, "error": error, "report": asset_report,
+        }));
+    }
+    println!(
+        "{converted} converted, {fresh} up to date, {failed} failed ({} assets)",
+        planned.len()
+    );
+    if let Some(path) = &args.report {
+        let value = json!({
+            "$schema": report::REPORT_SCHEMA_ID,
+            "kind": "batch",
+            "tool": {"name": "rigmo", "version": env!("CARGO_PKG_VERSION")},
+            "input_dir": root, "output_dir": out_dir, "settings": report::reported_settings(settings),
+            "summary": {"assets": planned.len(), "converted": converted, "up_to_date": fresh, "failed": failed},
+            "assets": entries,
+        });
+        rigmo_converter::writers::write_atomic(path, &report::to_bytes(&value))?;
+    }
+    Ok(if failed > 0 { exit_code::SOME_FAILED } else { exit_code::OK })
+}

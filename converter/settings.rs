@@ -1,0 +1,150 @@
+//! Conversion settings: what a `--config` file (TOML or JSON, `schemas/config.schema.json`)
+//! holds, what command-line flags override, and what `rigmo config --print` shows.
+
+use crate::writers::gltf::WeightEncoding;
+use crate::{ConvertError, ConvertOptions};
+use rigmo::SolverConfig;
+use std::path::Path;
+
+/// Output formats a batch writes per asset (single conversions name files with `-o`).
+pub const FORMATS: &[&str] = &["glb", "gltf", "usda", "usdc", "usdz", "pc2"];
+
+#[derive(Clone, Debug, PartialEq, serde::Serialize, serde::Deserialize)]
+#[serde(default, deny_unknown_fields)]
+pub struct Settings {
+    pub solver: SolverConfig,
+    /// Skin weight encoding (glTF normalised integers; USD gets the same values).
+    pub weights: WeightEncoding,
+    /// Frames the Chamfer distances average over (0 = all).
+    pub chamfer_frames: usize,
+    /// Frame rate for inputs that store none (PC2, OBJ folders); `None` = the file's own, else 30.
+    pub fps: Option<f64>,
+    /// Batch mode: the formats written for every asset.
+    pub formats: Vec<String>,
+    /// Batch mode: assets converted at once (`None` = one per core).
+    pub jobs: Option<usize>,
+    /// Write KHR_mesh_quantization positions/normals and quantised rotations in glTF.
+    pub quantize: bool,
+}
+
+impl Default for Settings {
+    fn default() -> Self {
+        Settings {
+            solver: SolverConfig::default(),
+            weights: WeightEncoding::U16,
+            chamfer_frames: ConvertOptions::default().chamfer_frames,
+            fps: None,
+            formats: vec!["glb".into()],
+            jobs: None,
+            quantize: false,
+        }
+    }
+}
+
+impl Settings {
+    /// Reads a config file: `.toml`, else JSON.
+    pub fn load(path: &Path) -> Result<Settings, ConvertError> {
+        let text = std::fs::read_to_string(path).map_err(|e| ConvertError::io(path, e))?;
+        let is_toml = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("toml"));
+        let settings: Settings = if is_toml {
+            toml::from_str(&text).map_err(|e| ConvertError::Parse {
+                path: path.to_path_buf(),
+                line: e
+                    .span()
+                    .map(|s| text[..s.start.min(text.len())].lines().count().max(1))
+                    .unwrap_or(0),
+                message: e.message().to_string(),
+            })?
+        } else {
+            serde_json::from_str(&text).map_err(|e| ConvertError::Parse {
+                path: path.to_path_buf(),
+                line: e.line(),
+                message: e.to_string(),
+            })?
+        };
+        settings.check(path)?;
+        Ok(settings)
+    }
+
+    /// Rejects values no conversion could use, naming the setting.
+    pub fn check(&self, path: &Path) -> Result<(), ConvertError> {
+        let bad = |name: &'static str, reason: String| ConvertError::Rig {
+            path: path.to_path_buf(),
+            source: rigmo::RigError::InvalidOption { name, reason },
+        };
+        for f in &self.formats {
+            if !FORMATS.contains(&f.as_str()) {
+                return Err(bad("formats", format!("unknown format '{f}'; use {}", FORMATS.join(", "))));
+            }
+        }
+        if self.formats.is_empty() {
+            return Err(bad("formats", "name at least one output format".into()));
+        }
+        if let Some(f) = self.fps {
+            if !(f.is_finite() && f > 0.0) {
+                return Err(bad("fps", format!("must be a positive number, not {f}")));
+            }
+        }
+        if self.jobs == Some(0) {
+            return Err(bad("jobs", "must be at least 1".into()));
+        }
+        Ok(())
+    }
+
+    pub fn convert_options(&self) -> ConvertOptions {
+        ConvertOptions {
+            solver: self.solver.clone(),
+            chamfer_frames: self.chamfer_frames,
+        }
+    }
+
+    pub fn to_toml(&self) -> String {
+        toml::to_string(self).expect("settings serialise to TOML")
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn toml_and_json_configs_read_the_same() {
+        let dir = std::env::temp_dir().join(format!("rigmo-settings-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let toml_path = dir.join("a.toml");
+        std::fs::write(
+            &toml_path,
+            "formats = [\"glb\", \"usda\"]\nweights = \"u8\"\n[solver]\nbones = 12\n",
+        )
+        .unwrap();
+        let json_path = dir.join("a.json");
+        std::fs::write(
+            &json_path,
+            r#"{"formats": ["glb", "usda"], "weights": "u8", "solver": {"bones": 12}}"#,
+        )
+        .unwrap();
+        let a = Settings::load(&toml_path).unwrap();
+        let b = Settings::load(&json_path).unwrap();
+        assert_eq!(a, b);
+        assert_eq!(a.solver.bones, 12);
+        assert_eq!(a.solver.iterations, SolverConfig::default().iterations);
+        assert_eq!(a.weights, WeightEncoding::U8);
+        // The printed form reads back to the same settings.
+        assert_eq!(toml::from_str::<Settings>(&a.to_toml()).unwrap(), a);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn unknown_keys_and_bad_values_are_refused_with_their_name() {
+        let dir = std::env::temp_dir().join(format!("rigmo-settings-bad-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let p = dir.join("b.toml");
+        std::fs::write(&p, "bonez = 3\n").unwrap();
+        let e = Settings::load(&p).unwrap_err().to_string();
+        assert!(e.contains("bonez"), "{e}");
+        std::fs::write(&p, "formats = [\"fbx\"]\n").unwrap();
+        let e = Settings::load(&p).unwrap_err().to_string();
+        assert!(e.contains("fbx"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+}
