@@ -19,9 +19,10 @@ struct Planned {
     asset: Asset,
     outputs: Vec<PathBuf>,
     report_path: PathBuf,
+    preview: Option<PathBuf>,
 }
 
-fn plan(asset: Asset, out_dir: &Path, settings: &Settings) -> Planned {
+fn plan(asset: Asset, out_dir: &Path, settings: &Settings, previews: bool) -> Planned {
     let base = out_dir.join(&asset.relative_stem);
     let with_ext = |ext: &str| {
         let mut s = base.clone().into_os_string();
@@ -31,6 +32,7 @@ fn plan(asset: Asset, out_dir: &Path, settings: &Settings) -> Planned {
     Planned {
         outputs: settings.formats.iter().map(|f| with_ext(f)).collect(),
         report_path: with_ext("report.json"),
+        preview: previews.then(|| with_ext("png")),
         asset,
     }
 }
@@ -51,7 +53,16 @@ fn convert_planned(p: &Planned, args: &ConvertArgs, settings: &Settings) -> Resu
             message: e.to_string(),
         })?;
     }
-    let value = convert_asset(&p.asset.input, &read_opts, &p.outputs, &kinds, settings, &hash, &mut |_| {})?;
+    let value = convert_asset(
+        &p.asset.input,
+        &read_opts,
+        &p.outputs,
+        &kinds,
+        settings,
+        &hash,
+        p.preview.as_deref(),
+        &mut |_| {},
+    )?;
     // The per-asset report is what the next run's up-to-date check reads.
     rigmo_converter::writers::write_atomic(&p.report_path, &report::to_bytes(&value))?;
     Ok(Outcome::Converted(value))
@@ -85,7 +96,7 @@ pub fn run(args: &ConvertArgs, settings: &Settings) -> Result<i32, ConvertError>
             "holds no convertible asset (.pc2/.mdd + mesh.obj, OBJ folders, .gltf/.glb, .abc)",
         ));
     }
-    let planned: Vec<Planned> = assets.into_iter().map(|a| plan(a, &out_dir, settings)).collect();
+    let planned: Vec<Planned> = assets.into_iter().map(|a| plan(a, &out_dir, settings, args.previews)).collect();
     if args.deps {
         let read_opts = read_options(&args.input, settings);
         for p in &planned {
@@ -97,6 +108,9 @@ pub fn run(args: &ConvertArgs, settings: &Settings) -> Result<i32, ConvertError>
     // Fail before any work when an output kind cannot be written at all (usd-core missing).
     if let Some(first) = planned.first() {
         check_outputs(&first.asset.input, &first.outputs)?;
+        if let Some(png) = &first.preview {
+            crate::commands::check_preview_available(png)?;
+        }
     }
     let jobs = settings
         .jobs
@@ -153,6 +167,10 @@ pub fn run(args: &ConvertArgs, settings: &Settings) -> Result<i32, ConvertError>
         "{converted} converted, {fresh} up to date, {failed} failed ({} assets)",
         planned.len()
     );
+    if args.previews {
+        let page = index_html(&planned, &outcomes, &out_dir);
+        rigmo_converter::writers::write_atomic(&out_dir.join("index.html"), page.as_bytes())?;
+    }
     if let Some(path) = &args.report {
         let value = json!({
             "$schema": report::REPORT_SCHEMA_ID,
@@ -165,4 +183,58 @@ pub fn run(args: &ConvertArgs, settings: &Settings) -> Result<i32, ConvertError>
         rigmo_converter::writers::write_atomic(path, &report::to_bytes(&value))?;
     }
     Ok(if failed > 0 { exit_code::SOME_FAILED } else { exit_code::OK })
+}
+
+fn escape(s: &str) -> String {
+    s.replace('&', "&amp;")
+        .replace('<', "&lt;")
+        .replace('>', "&gt;")
+        .replace('"', "&quot;")
+}
+
+/// One static page, a row per asset: its preview and its numbers (up-to-date assets read
+/// theirs from the report on disk).
+fn index_html(planned: &[Planned], outcomes: &[Outcome], out_dir: &Path) -> String {
+    let mut rows = String::new();
+    for (p, o) in planned.iter().zip(outcomes) {
+        let report = match o {
+            Outcome::Converted(v) => Some(v.clone()),
+            Outcome::UpToDate => std::fs::read(&p.report_path)
+                .ok()
+                .and_then(|b| serde_json::from_slice::<Value>(&b).ok()),
+            Outcome::Failed(_) => None,
+        };
+        let name = escape(&p.asset.relative_stem.display().to_string());
+        let cells = match (&report, o) {
+            (Some(r), _) => {
+                let first = &r["sizes"]["outputs"][0];
+                format!(
+                    "<td>{}</td><td>{}</td><td>{}/{}</td><td>{:.4}</td><td>{:.3}</td><td>{:.3e}</td><td>{} B ({:.1}x)</td>",
+                    r["input"]["vertices"],
+                    r["input"]["frames"],
+                    r["bones"]["used"],
+                    r["bones"]["requested"],
+                    r["metrics"]["e_rms"].as_f64().unwrap_or(f64::NAN),
+                    r["metrics"]["max_error"].as_f64().unwrap_or(f64::NAN),
+                    r["metrics"]["chamfer_l1"].as_f64().unwrap_or(f64::NAN),
+                    first["bytes"],
+                    first["compression_ratio"].as_f64().unwrap_or(f64::NAN),
+                )
+            }
+            (None, Outcome::Failed(why)) => format!("<td colspan=7 class=failed>failed: {}</td>", escape(why)),
+            _ => "<td colspan=7>no report</td>".to_string(),
+        };
+        let img = p
+            .preview
+            .as_ref()
+            .and_then(|png| png.strip_prefix(out_dir).ok())
+            .filter(|_| report.is_some())
+            .map(|rel| format!("<img src=\"{}\" width=600>", escape(&rel.display().to_string())))
+            .unwrap_or_default();
+        rows.push_str(&format!("<tr><td>{name}</td>{cells}<td>{img}</td></tr>\n"));
+    }
+    format!(
+        "<!doctype html>\n<html><head><meta charset=utf-8><title>rigmo batch</title>\n<style>body{{font-family:sans-serif}} td,th{{padding:4px 8px;border-bottom:1px solid #ddd;vertical-align:middle}} .failed{{color:#b00}}</style></head>\n<body><h1>rigmo batch: {} assets</h1>\n<p>E_RMS and max error: 1000 &times; distance / first-frame bounding-box diagonal; CD-L1 in the unit cube. Size: the first output format, ratio against raw float32 positions.</p>\n<table><tr><th>asset</th><th>N</th><th>T</th><th>bones</th><th>E_RMS</th><th>max</th><th>CD-L1</th><th>size</th><th>preview</th></tr>\n{rows}</table></body></html>\n",
+        planned.len()
+    )
 }

@@ -225,6 +225,14 @@ pub struct ConvertArgs {
     /// Print the files the outputs depend on (Makefile depfile syntax) and exit.
     #[arg(long)]
     pub deps: bool,
+    /// Render a PNG: rest mesh by dominant bone, the Gaussian bones, the error heat map at
+    /// the worst frame (needs Python with pyvista: python3 -m pip install -r
+    /// tools/requirements.txt).
+    #[arg(long, value_name = "FILE.png")]
+    pub preview: Option<PathBuf>,
+    /// Batch mode: a preview PNG per asset and an index.html with a row per asset.
+    #[arg(long)]
+    pub previews: bool,
     /// Batch mode: convert even assets whose outputs are up to date.
     #[arg(long)]
     pub force: bool,
@@ -546,6 +554,7 @@ pub(crate) fn convert_asset(
     kinds: &[OutputKind],
     settings: &Settings,
     hash: &str,
+    preview: Option<&Path>,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<serde_json::Value, ConvertError> {
     let t0 = Instant::now();
@@ -584,6 +593,15 @@ pub(crate) fn convert_asset(
             bytes: bytes as u64,
         });
     }
+    if let Some(png) = preview {
+        let data = writers::preview::build(&mesh, &converted.rest, &converted.rig);
+        render_preview(&data, png)?;
+        written.push(report::OutputInfo {
+            path: png.to_path_buf(),
+            format: "png".into(),
+            bytes: std::fs::metadata(png).map(|m| m.len()).unwrap_or(0),
+        });
+    }
     let timings = report::Timings {
         read: seconds_read,
         solve: converted.seconds_solve,
@@ -612,6 +630,85 @@ pub(crate) fn summary_line(r: &serde_json::Value) -> String {
         r["solver"]["iterations"],
         r["seconds"]["solve"].as_f64().unwrap_or(f64::NAN)
     )
+}
+
+/// The Python that renders previews: `RIGMO_PYTHON`, else the active virtual
+/// environment's, else `python3` on PATH.
+fn preview_python() -> PathBuf {
+    if let Some(p) = std::env::var_os("RIGMO_PYTHON") {
+        return PathBuf::from(p);
+    }
+    if let Some(v) = std::env::var_os("VIRTUAL_ENV") {
+        return Path::new(&v).join("bin/python");
+    }
+    PathBuf::from("python3")
+}
+
+pub(crate) fn check_preview_available(png: &Path) -> Result<(), ConvertError> {
+    let py = preview_python();
+    let ok = std::process::Command::new(&py)
+        .args(["-c", "import pyvista, matplotlib, numpy"])
+        .stdout(std::process::Stdio::null())
+        .stderr(std::process::Stdio::null())
+        .status()
+        .is_ok_and(|s| s.success());
+    if ok {
+        Ok(())
+    } else {
+        Err(ConvertError::MissingDependency {
+            path: png.to_path_buf(),
+            message: format!(
+                "previews need Python with pyvista ({} could not import it): run `{} -m pip install -r tools/requirements.txt` (or pip install pyvista), or set RIGMO_PYTHON",
+                py.display(),
+                py.display()
+            ),
+        })
+    }
+}
+
+/// Writes the preview data to a temporary JSON file, runs the embedded script, and renames
+/// the PNG into place.
+pub(crate) fn render_preview(data: &serde_json::Value, png: &Path) -> Result<(), ConvertError> {
+    use std::io::Write;
+    let werr = |message: String| ConvertError::Write {
+        path: png.to_path_buf(),
+        message,
+    };
+    let dir = png.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let stem = png.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp_json = dir.join(format!(".{stem}.tmp-{}.json", std::process::id()));
+    let tmp_png = dir.join(format!(".{stem}.tmp-{}.png", std::process::id()));
+    writers::write_atomic(&tmp_json, &serde_json::to_vec(data).unwrap())?;
+    let result = (|| {
+        let mut child = std::process::Command::new(preview_python())
+            .arg("-")
+            .arg(&tmp_json)
+            .arg(&tmp_png)
+            .stdin(std::process::Stdio::piped())
+            .stdout(std::process::Stdio::null())
+            .stderr(std::process::Stdio::piped())
+            .spawn()
+            .map_err(|e| werr(format!("cannot run {}: {e}", preview_python().display())))?;
+        child
+            .stdin
+            .take()
+            .unwrap()
+            .write_all(writers::preview::PREVIEW_PY.as_bytes())
+            .map_err(|e| werr(e.to_string()))?;
+        let out = child.wait_with_output().map_err(|e| werr(e.to_string()))?;
+        if !out.status.success() || !tmp_png.is_file() {
+            let err = String::from_utf8_lossy(&out.stderr);
+            let last: Vec<&str> = err.lines().rev().take(3).collect();
+            return Err(werr(format!(
+                "the preview script failed: {}",
+                last.into_iter().rev().collect::<Vec<_>>().join(" | ")
+            )));
+        }
+        std::fs::rename(&tmp_png, png).map_err(|e| werr(e.to_string()))
+    })();
+    let _ = std::fs::remove_file(&tmp_json);
+    let _ = std::fs::remove_file(&tmp_png);
+    result
 }
 
 /// A progress bar on stderr when it is a terminal and not `--quiet`; hidden otherwise.
@@ -644,6 +741,9 @@ fn run_convert(args: ConvertArgs) -> Result<i32, ConvertError> {
         return Ok(exit_code::OK);
     }
     let kinds = check_outputs(&args.input.input, &args.outputs)?;
+    if let Some(png) = &args.preview {
+        check_preview_available(png)?;
+    }
     let hash = report::content_hash(&deps, &settings)?;
     let bar = progress_bar(args.quiet, settings.solver.iterations as u64);
     let mut progress = |p: Progress| match p {
@@ -661,6 +761,7 @@ fn run_convert(args: ConvertArgs) -> Result<i32, ConvertError> {
         &kinds,
         &settings,
         &hash,
+        args.preview.as_deref(),
         &mut progress,
     );
     bar.finish_and_clear();

@@ -3,6 +3,7 @@
 
 pub mod cache;
 pub mod gltf;
+pub mod preview;
 pub mod usd;
 
 use crate::ConvertError;
