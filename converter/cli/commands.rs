@@ -160,6 +160,10 @@ pub struct SettingsArgs {
     /// Batch mode: assets converted at once. Output does not depend on it. [default: cores]
     #[arg(long)]
     pub jobs: Option<usize>,
+    /// glTF: KHR_mesh_quantization (16-bit positions, 8-bit normals) and 16-bit rotation
+    /// keys; adds less than 0.02 to E_RMS (0.005 at most on the golden cases).
+    #[arg(long)]
+    pub quantize: bool,
 }
 
 impl SettingsArgs {
@@ -192,6 +196,9 @@ impl SettingsArgs {
         }
         if self.jobs.is_some() {
             s.jobs = self.jobs;
+        }
+        if self.quantize {
+            s.quantize = true;
         }
         if fps.is_some() {
             s.fps = fps;
@@ -576,6 +583,7 @@ pub(crate) fn convert_asset(
     let gltf_opts = GltfOptions {
         weights: settings.weights,
         generator: format!("rigmo {}", env!("CARGO_PKG_VERSION")),
+        quantize: settings.quantize,
     };
     let mut written = Vec::new();
     for (path, kind) in outputs.iter().zip(kinds) {

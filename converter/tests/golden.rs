@@ -108,6 +108,23 @@ fn run_case(name: &str) -> anyhow::Result<()> {
     assert_eq!(frames.len(), exp.frames);
     let e = e_rms(&mesh.frames, mesh.vertices, &frames);
     assert!(e <= exp.max_e_rms, "{name}: E_RMS of the written glb {e} > {}", exp.max_e_rms);
+    // --quantize keeps the error within its stated bound.
+    let q = write_glb(
+        &mesh,
+        &c.rest,
+        &c.rig,
+        &GltfOptions {
+            quantize: true,
+            ..Default::default()
+        },
+    );
+    assert!(q.len() < glb.len(), "{name}: quantised file is not smaller");
+    let eq = e_rms(&mesh.frames, mesh.vertices, &evaluate_glb(&q)?);
+    assert!(
+        (eq - e).abs() <= rigmo_converter::writers::gltf::QUANTIZE_E_RMS_BOUND,
+        "{name}: quantised E_RMS {eq} vs {e}"
+    );
+    println!("{name}: E_RMS {e:.5}, quantised {eq:.5}, bytes {} -> {}", glb.len(), q.len());
     // The file and the in-memory rig agree to float precision.
     assert!(
         (e - c.metrics.e_rms).abs() < 0.01 + 0.01 * e,

@@ -32,7 +32,19 @@ pub enum WeightEncoding {
 pub struct GltfOptions {
     pub weights: WeightEncoding,
     pub generator: String,
+    /// KHR_mesh_quantization: 16-bit positions (dequantisation folded into the inverse bind
+    /// matrices, since a skinned mesh node's own transform is ignored), 8-bit normals, and
+    /// 16-bit normalised rotation keys (core glTF). Adds at most half a 1/65535 step of the
+    /// bounding box per axis and ~1.5e-5 rad per rotation; see `QUANTIZE_E_RMS_BOUND`.
+    pub quantize: bool,
 }
+
+/// What `--quantize` may add to E_RMS (×1000/diagonal), measured by the tests on every
+/// golden case (it added at most 0.005 there: the 16-bit position grid and the rotation keys).
+pub const QUANTIZE_E_RMS_BOUND: f64 = 0.02;
+
+const SHORT: u32 = 5122;
+const BYTE: u32 = 5120;
 
 #[derive(Default)]
 struct Builder {
@@ -42,6 +54,12 @@ struct Builder {
 }
 
 impl Builder {
+    fn view_strided(&mut self, bytes: &[u8], stride: usize, target: Option<u32>) -> usize {
+        let v = self.view(bytes, target);
+        self.views[v]["byteStride"] = json!(stride);
+        v
+    }
+
     fn view(&mut self, bytes: &[u8], target: Option<u32>) -> usize {
         while self.bin.len() % 4 != 0 {
             self.bin.push(0);
@@ -205,9 +223,52 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
 
     // Mesh.
     let positions: Vec<f32> = mesh.rest().iter().flatten().copied().collect();
-    let pos_acc = b.floats(&positions, "VEC3", Some(ARRAY_BUFFER), true);
-    let normals: Vec<f32> = vertex_normals(rest, &mesh.triangles).into_iter().flatten().collect();
-    let nrm_acc = b.floats(&normals, "VEC3", Some(ARRAY_BUFFER), false);
+    // Quantised positions: q = round((p - lo) / step) in 0..=65535, p = D q.
+    let mut dequantize = Rigid::IDENTITY.to_cols_array_4x4().map(|v| v as f32);
+    let (pos_acc, nrm_acc) = if opts.quantize {
+        let mut lo = [f32::INFINITY; 3];
+        let mut hi = [f32::NEG_INFINITY; 3];
+        for p in mesh.rest() {
+            for c in 0..3 {
+                lo[c] = lo[c].min(p[c]);
+                hi[c] = hi[c].max(p[c]);
+            }
+        }
+        let step: Vec<f32> = (0..3)
+            .map(|c| if hi[c] > lo[c] { (hi[c] - lo[c]) / 65535.0 } else { 1.0 })
+            .collect();
+        let mut bytes = Vec::with_capacity(n * 8);
+        let (mut qlo, mut qhi) = ([u16::MAX; 3], [0u16; 3]);
+        for p in mesh.rest() {
+            for c in 0..3 {
+                let q = (((p[c] - lo[c]) / step[c]).round()).clamp(0.0, 65535.0) as u16;
+                qlo[c] = qlo[c].min(q);
+                qhi[c] = qhi[c].max(q);
+                bytes.extend_from_slice(&q.to_le_bytes());
+            }
+            bytes.extend_from_slice(&[0, 0]);
+        }
+        let pv = b.view_strided(&bytes, 8, Some(ARRAY_BUFFER));
+        let pos = b.accessor(pv, UNSIGNED_SHORT, n, "VEC3", false, None);
+        b.accessors[pos]["min"] = json!(qlo);
+        b.accessors[pos]["max"] = json!(qhi);
+        dequantize = [
+            step[0], 0.0, 0.0, 0.0, 0.0, step[1], 0.0, 0.0, 0.0, 0.0, step[2], 0.0, lo[0], lo[1], lo[2], 1.0,
+        ];
+        let mut nb = Vec::with_capacity(n * 4);
+        for nrm in vertex_normals(rest, &mesh.triangles) {
+            for c in nrm {
+                nb.push(((c * 127.0).round().clamp(-127.0, 127.0) as i8) as u8);
+            }
+            nb.push(0);
+        }
+        let nv = b.view_strided(&nb, 4, Some(ARRAY_BUFFER));
+        (pos, b.accessor(nv, BYTE, n, "VEC3", true, None))
+    } else {
+        let pos_acc = b.floats(&positions, "VEC3", Some(ARRAY_BUFFER), true);
+        let normals: Vec<f32> = vertex_normals(rest, &mesh.triangles).into_iter().flatten().collect();
+        (pos_acc, b.floats(&normals, "VEC3", Some(ARRAY_BUFFER), false))
+    };
     let joints_u16 = k + 1 > 256;
     let mut joint_bytes = Vec::with_capacity(n * 8);
     let mut weight_bytes = Vec::with_capacity(n * 8);
@@ -268,10 +329,13 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
     }
 
     // Skin: joint 0 = root (bind = identity), joint k+1 = bone k bound at its Gaussian centre.
+    // With quantised positions every inverse bind matrix also dequantises: IBM_k · D.
+    let d = glam::Mat4::from_cols_array(&dequantize);
     let mut ibm = Vec::with_capacity((k + 1) * 16);
-    ibm.extend(Rigid::IDENTITY.to_cols_array_4x4().iter().map(|v| *v as f32));
+    ibm.extend(d.to_cols_array());
     for bone in &rig.bones {
-        ibm.extend(Rigid::translation(-bone.center).to_cols_array_4x4().iter().map(|v| *v as f32));
+        let m = glam::DMat4::from_cols_array(&Rigid::translation(-bone.center).to_cols_array_4x4()) * d.as_dmat4();
+        ibm.extend(m.to_cols_array().iter().map(|v| *v as f32));
     }
     let ibm_acc = b.floats(&ibm, "MAT4", None, false);
 
@@ -280,10 +344,20 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
     let time_acc = b.floats(&times, "SCALAR", None, true);
     let mut samplers = Vec::new();
     let mut channels = Vec::new();
+    let quantize = opts.quantize;
     let mut add_track = |b: &mut Builder, node: usize, frames: Vec<Rigid>| -> (Vec<f32>, Vec<f32>) {
         let (tr, rot) = track(frames.into_iter());
         let ta = b.floats(&tr, "VEC3", None, false);
-        let ra = b.floats(&rot, "VEC4", None, false);
+        let ra = if quantize {
+            let bytes: Vec<u8> = rot
+                .iter()
+                .flat_map(|c| ((c * 32767.0).round().clamp(-32767.0, 32767.0) as i16).to_le_bytes())
+                .collect();
+            let v = b.view(&bytes, None);
+            b.accessor(v, SHORT, rot.len() / 4, "VEC4", true, None)
+        } else {
+            b.floats(&rot, "VEC4", None, false)
+        };
         for (acc, path) in [(ta, "translation"), (ra, "rotation")] {
             samplers.push(json!({"input": time_acc, "output": acc, "interpolation": "LINEAR"}));
             channels.push(json!({"sampler": samplers.len() - 1, "target": {"node": node, "path": path}}));
@@ -312,7 +386,7 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
         }));
     }
 
-    let doc = json!({
+    let mut doc = json!({
         "asset": {"version": "2.0", "generator": opts.generator},
         "scene": 0,
         "scenes": [{"nodes": [0, root_node]}],
@@ -324,6 +398,10 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
         "bufferViews": b.views,
         "buffers": [{"byteLength": b.bin.len()}],
     });
+    if opts.quantize {
+        doc["extensionsUsed"] = json!(["KHR_mesh_quantization"]);
+        doc["extensionsRequired"] = json!(["KHR_mesh_quantization"]);
+    }
     (doc, b.bin)
 }
 

@@ -12,7 +12,11 @@ pub fn golden_dir() -> PathBuf {
 /// Skinned positions [T][N] of a rigmo-style glb: every joint animated with LINEAR keys at
 /// the frame times, sampled at key k for frame k.
 pub fn evaluate_glb(bytes: &[u8]) -> anyhow::Result<Vec<Vec<[f64; 3]>>> {
-    let (doc, buffers, _) = gltf::import_slice(bytes)?;
+    // The gltf crate refuses files that require KHR_mesh_quantization, so its own validation
+    // is skipped here (the Khronos validator checks real outputs in tools/check-shared.sh).
+    let g = gltf::Gltf::from_slice_without_validation(bytes)?;
+    let buffers = gltf::import_buffers(&g.document, None, g.blob.clone())?;
+    let doc = g.document;
     let get = |b: gltf::Buffer| buffers.get(b.index()).map(|d| &d.0[..]);
     let node = doc
         .nodes()
@@ -25,7 +29,7 @@ pub fn evaluate_glb(bytes: &[u8]) -> anyhow::Result<Vec<Vec<[f64; 3]>>> {
     let mut weights = Vec::new();
     for prim in mesh.primitives() {
         let r = prim.reader(get);
-        positions.extend(r.read_positions().unwrap());
+        positions.extend(read_positions_any(&prim, &buffers)?);
         joints.extend(r.read_joints(0).unwrap().into_u16());
         weights.extend(r.read_weights(0).unwrap().into_f32());
     }
@@ -88,6 +92,65 @@ pub fn evaluate_glb(bytes: &[u8]) -> anyhow::Result<Vec<Vec<[f64; 3]>>> {
         out.push(frame);
     }
     Ok(out)
+}
+
+/// POSITION as stored: float, or the integer types KHR_mesh_quantization allows (read as
+/// plain numbers; the dequantisation lives in the inverse bind matrices), honouring
+/// byteStride.
+pub fn read_positions_any(prim: &gltf::Primitive, buffers: &[gltf::buffer::Data]) -> anyhow::Result<Vec<[f32; 3]>> {
+    use gltf::accessor::DataType;
+    let acc = prim.get(&gltf::Semantic::Positions).ok_or_else(|| anyhow::anyhow!("no POSITION"))?;
+    let view = acc.view().ok_or_else(|| anyhow::anyhow!("sparse-only POSITION"))?;
+    let data = &buffers[view.buffer().index()].0;
+    let size = acc.data_type().size();
+    let stride = view.stride().unwrap_or(3 * size);
+    let base = view.offset() + acc.offset();
+    let normalized = acc.normalized();
+    let read = |o: usize| -> f32 {
+        let b = &data[o..o + size];
+        match acc.data_type() {
+            DataType::F32 => f32::from_le_bytes(b.try_into().unwrap()),
+            DataType::U16 => {
+                let v = u16::from_le_bytes(b.try_into().unwrap()) as f32;
+                if normalized {
+                    v / 65535.0
+                } else {
+                    v
+                }
+            }
+            DataType::I16 => {
+                let v = i16::from_le_bytes(b.try_into().unwrap()) as f32;
+                if normalized {
+                    (v / 32767.0).max(-1.0)
+                } else {
+                    v
+                }
+            }
+            DataType::U8 => {
+                let v = b[0] as f32;
+                if normalized {
+                    v / 255.0
+                } else {
+                    v
+                }
+            }
+            DataType::I8 => {
+                let v = b[0] as i8 as f32;
+                if normalized {
+                    (v / 127.0).max(-1.0)
+                } else {
+                    v
+                }
+            }
+            DataType::U32 => u32::from_le_bytes(b.try_into().unwrap()) as f32,
+        }
+    };
+    Ok((0..acc.count())
+        .map(|i| {
+            let o = base + i * stride;
+            [read(o), read(o + size), read(o + 2 * size)]
+        })
+        .collect())
 }
 
 /// E_RMS = 1000·sqrt(Σ|v−v̂|²/(3NT))/D, D = first-frame bbox diagonal of the truth.
