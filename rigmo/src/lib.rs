@@ -7,6 +7,7 @@ pub mod gaussian;
 pub mod geodesic;
 pub mod math;
 pub mod metrics;
+pub mod network;
 pub mod rig;
 pub mod skinning;
 pub mod solver;

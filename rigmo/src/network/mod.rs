@@ -1,0 +1,30 @@
+//! The RigMo-VAE (section 3.1 of the paper) in candle, CPU: a feed-forward network that
+//! reads a short deforming point sequence and predicts Gaussian bones and per-frame SE(3)
+//! motion. One file per component; each has a `Config`-driven `new(cfg, vb)` and `forward`.
+//!
+//! Index letters: b = batch, i = point, k = bone, t = frame (t = 1..T-1 are predicted from
+//! frame 0), h = attention head, j = neighbour slot.
+//!
+//! Deviations from the paper, and why (the authors' code notes are in
+//! ../shared/paper/authors-code-notes.md):
+//! - Neighbourhoods are the k nearest points in 3D of the (farthest-point-sampled) encoder
+//!   points, not mesh 1-rings: after sampling there is no mesh left to walk.
+//! - Inputs with fewer points than the encoder size are used as they are (attention is
+//!   local or through bone tokens, so any N works) instead of subdivided.
+//! - Bone tokens are picked by farthest point sampling over frame-0 xyz (the paper's
+//!   description), not over features (the authors' code), so bones do not move with the
+//!   window's features.
+//! - The rig is deterministic (no rig KL), as in the authors' code.
+
+pub mod config;
+pub mod data;
+pub mod decoder;
+pub mod layers;
+pub mod motion_branch;
+pub mod rig_branch;
+pub mod skinning_layer;
+pub mod train;
+pub mod vae;
+
+pub use config::Config;
+pub use vae::{RigMoVae, VaeOutput};
