@@ -41,6 +41,17 @@ pub fn to_dvec(p: &[f32; 3]) -> DVec3 {
 }
 
 pub fn convert(mesh: &AnimatedMesh, opts: &ConvertOptions, progress: &mut dyn FnMut(Progress)) -> Result<Converted, ConvertError> {
+    convert_with(mesh, opts, None, progress)
+}
+
+/// As [`convert`], initialised from the RigMo network's Gaussian bones when `network` is
+/// given (the solver then refines them), else from clustering.
+pub fn convert_with(
+    mesh: &AnimatedMesh,
+    opts: &ConvertOptions,
+    network: Option<&rigmo::network::RigMoVae>,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<Converted, ConvertError> {
     mesh.validate()?;
     let rig_err = |source| ConvertError::Rig {
         path: mesh.source.path.clone(),
@@ -49,7 +60,14 @@ pub fn convert(mesh: &AnimatedMesh, opts: &ConvertOptions, progress: &mut dyn Fn
     let rest: Vec<DVec3> = mesh.rest().iter().map(to_dvec).collect();
     let seq = rigmo::Sequence::new(&rest, &mesh.frames).map_err(rig_err)?;
     let started = Instant::now();
-    let (rig, solve) = rigmo::solve(&seq, &opts.solver, progress).map_err(rig_err)?;
+    let (rig, solve) = match network {
+        None => rigmo::solve(&seq, &opts.solver, progress).map_err(rig_err)?,
+        Some(model) => {
+            let bones = rigmo::network::infer::predict_bones(model, &mesh.frames, mesh.vertices).map_err(rig_err)?;
+            let influences = rigmo::network::infer::influences_from_bones(&rest, &bones, opts.solver.max_influences);
+            rigmo::solve_from_influences(&seq, &opts.solver, influences, bones.len(), progress).map_err(rig_err)?
+        }
+    };
     let seconds_solve = started.elapsed().as_secs_f64();
     let started = Instant::now();
     let metrics = measure(mesh, &rest, &rig, opts.chamfer_frames);

@@ -25,6 +25,11 @@ pub struct Settings {
     pub jobs: Option<usize>,
     /// Write KHR_mesh_quantization positions/normals and quantised rotations in glTF.
     pub quantize: bool,
+    /// Solver initialisation: "cluster" (motion-aware clustering) or "network" (the RigMo
+    /// network's Gaussian bones; needs `model`).
+    pub init: String,
+    /// Trained network weights (`rigmo train --out`), with their `.json` config beside them.
+    pub model: Option<std::path::PathBuf>,
 }
 
 impl Default for Settings {
@@ -37,6 +42,8 @@ impl Default for Settings {
             formats: vec!["glb".into()],
             jobs: None,
             quantize: false,
+            init: "cluster".into(),
+            model: None,
         }
     }
 }
@@ -84,6 +91,17 @@ impl Settings {
             if !(f.is_finite() && f > 0.0) {
                 return Err(bad("fps", format!("must be a positive number, not {f}")));
             }
+        }
+        match self.init.as_str() {
+            "cluster" => {}
+            "network" if self.model.is_some() => {}
+            "network" => {
+                return Err(bad(
+                    "init",
+                    "network initialisation needs --model FILE.safetensors (from `rigmo train`)".into(),
+                ))
+            }
+            other => return Err(bad("init", format!("'{other}': use cluster or network"))),
         }
         if self.jobs == Some(0) {
             return Err(bad("jobs", "must be at least 1".into()));

@@ -39,7 +39,13 @@ fn plan(asset: Asset, out_dir: &Path, settings: &Settings, previews: bool) -> Pl
 
 fn convert_planned(p: &Planned, args: &ConvertArgs, settings: &Settings) -> Result<Outcome, ConvertError> {
     let read_opts = read_options(&args.input, settings);
-    let deps = readers::dependencies(&p.asset.input, &read_opts)?;
+    let mut deps = readers::dependencies(&p.asset.input, &read_opts)?;
+    if settings.init == "network" {
+        if let Some(m) = &settings.model {
+            deps.push(m.clone());
+            deps.push(m.with_extension("json"));
+        }
+    }
     let hash = report::content_hash(&deps, settings)?;
     let fresh =
         !args.force && p.outputs.iter().all(|o| o.exists()) && report::recorded_hash(&p.report_path).as_deref() == Some(hash.as_str());

@@ -58,6 +58,10 @@ pub enum Command {
     /// Show the effective conversion settings: `rigmo config --print [--config FILE] [flags]`.
     #[command(after_help = AFTER_HELP)]
     Config(ConfigArgs),
+    /// Train the RigMo network (self-supervised, on generated articulated figures plus any
+    /// caches given with --data) and write its weights for `convert --init network`.
+    #[command(after_help = AFTER_HELP)]
+    Train(crate::train::TrainArgs),
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq)]
@@ -164,6 +168,13 @@ pub struct SettingsArgs {
     /// keys; adds less than 0.02 to E_RMS (0.005 at most on the golden cases).
     #[arg(long)]
     pub quantize: bool,
+    /// Solver initialisation: cluster (motion-aware clustering) or network (the RigMo
+    /// network's Gaussian bones from --model, refined by the solver). [default: cluster]
+    #[arg(long, value_parser = ["cluster", "network"])]
+    pub init: Option<String>,
+    /// Trained RigMo network weights (from `rigmo train`; MODEL.json beside them).
+    #[arg(long, value_name = "MODEL.safetensors")]
+    pub model: Option<PathBuf>,
 }
 
 impl SettingsArgs {
@@ -199,6 +210,12 @@ impl SettingsArgs {
         }
         if self.quantize {
             s.quantize = true;
+        }
+        if let Some(i) = &self.init {
+            s.init = i.clone();
+        }
+        if self.model.is_some() {
+            s.model = self.model.clone();
         }
         if fps.is_some() {
             s.fps = fps;
@@ -274,6 +291,10 @@ pub fn run(cli: Cli) -> Result<i32, ConvertError> {
         Command::Inspect(args) => run_inspect(args),
         Command::Bench(args) => run_bench(args),
         Command::Cache(args) => run_cache(args),
+        Command::Train(args) => {
+            init_logging(args.quiet, false);
+            crate::train::run(args)
+        }
         Command::Config(args) => {
             print!("{}", args.settings.resolve(args.fps)?.to_toml());
             Ok(exit_code::OK)
@@ -491,6 +512,21 @@ pub(crate) fn bad_arg(path: &Path, reason: &str) -> ConvertError {
     }
 }
 
+/// Loads `rigmo train` weights and the config stored beside them (`MODEL.json`).
+pub(crate) fn load_network(path: &Path) -> Result<rigmo::network::RigMoVae, ConvertError> {
+    let cfg_path = path.with_extension("json");
+    let text = std::fs::read(&cfg_path).map_err(|e| ConvertError::io(&cfg_path, e))?;
+    let cfg: rigmo::network::Config = serde_json::from_slice(&text).map_err(|e| ConvertError::Parse {
+        path: cfg_path.clone(),
+        line: e.line(),
+        message: e.to_string(),
+    })?;
+    rigmo::network::infer::load(path, &cfg).map_err(|source| ConvertError::Rig {
+        path: path.to_path_buf(),
+        source,
+    })
+}
+
 /// Logs go to stderr through `tracing`; stdout carries only results.
 fn init_logging(quiet: bool, verbose: bool) {
     let level = if quiet {
@@ -578,7 +614,11 @@ pub(crate) fn convert_asset(
     for w in &mesh.source.warnings {
         tracing::warn!("{}: {w}", mesh.source.path.display());
     }
-    let converted = convert(&mesh, &settings.convert_options(), progress)?;
+    let network = match settings.init.as_str() {
+        "network" => Some(load_network(settings.model.as_deref().expect("checked by Settings::check"))?),
+        _ => None,
+    };
+    let converted = rigmo_converter::driver::convert_with(&mesh, &settings.convert_options(), network.as_ref(), progress)?;
     let t1 = Instant::now();
     let gltf_opts = GltfOptions {
         weights: settings.weights,
@@ -747,6 +787,13 @@ fn run_convert(args: ConvertArgs) -> Result<i32, ConvertError> {
     if args.deps {
         println!("{}", depfile_line(&args.outputs, &deps));
         return Ok(exit_code::OK);
+    }
+    let mut deps = deps;
+    if settings.init == "network" {
+        if let Some(m) = &settings.model {
+            deps.push(m.clone());
+            deps.push(m.with_extension("json"));
+        }
     }
     let kinds = check_outputs(&args.input.input, &args.outputs)?;
     if let Some(png) = &args.preview {

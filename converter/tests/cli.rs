@@ -158,3 +158,66 @@ fn a_folder_with_a_cache_is_that_cache_with_its_meta_fps() {
     let info: serde_json::Value = serde_json::from_slice(&o.stdout).unwrap();
     assert_eq!(info["fps"], 24.0);
 }
+
+#[test]
+fn trains_a_network_and_converts_with_it() {
+    let d = tmp("network");
+    let model = d.join("m.safetensors");
+    let o = rigmo()
+        .args([
+            "train",
+            "--config",
+            "tiny",
+            "--steps",
+            "3",
+            "--batch",
+            "2",
+            "--validation",
+            "2",
+            "--checkpoint-every",
+            "2",
+            "-q",
+            "--out",
+        ])
+        .arg(&model)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    for f in ["m.safetensors", "m.json", "m.log.jsonl"] {
+        assert!(d.join(f).is_file(), "{f} missing");
+    }
+    let log = std::fs::read_to_string(d.join("m.log.jsonl")).unwrap();
+    assert_eq!(log.lines().count(), 3);
+    assert!(log.lines().last().unwrap().contains("val_mse"));
+    let out = d.join("n.glb");
+    let o = rigmo()
+        .args(["convert", fox().to_str().unwrap(), "-q", "--init", "network", "--model"])
+        .arg(&model)
+        .arg("-o")
+        .arg(&out)
+        .arg("--report")
+        .arg(d.join("r.json"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("r.json")).unwrap()).unwrap();
+    assert_eq!(r["settings"]["init"], "network");
+    assert!(r["metrics"]["e_rms"].as_f64().unwrap() < 1.0, "{}", r["metrics"]);
+    // --init network without a model, or with a file that is not one, is refused clearly.
+    assert_eq!(
+        exit_code(&["convert", fox().to_str().unwrap(), "--init", "network", "-o", out.to_str().unwrap()]),
+        2
+    );
+    let bogus = d.join("bogus.safetensors");
+    std::fs::write(&bogus, b"not weights").unwrap();
+    std::fs::copy(d.join("m.json"), d.join("bogus.json")).unwrap();
+    let o = rigmo()
+        .args(["convert", fox().to_str().unwrap(), "--init", "network", "--model"])
+        .arg(&bogus)
+        .arg("-o")
+        .arg(&out)
+        .output()
+        .unwrap();
+    assert!(!o.status.success());
+    assert!(String::from_utf8_lossy(&o.stderr).contains("bogus.safetensors"));
+}

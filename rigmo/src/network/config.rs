@@ -43,16 +43,18 @@ impl Config {
         }
     }
 
+    /// Sized by measurement on the 2-core development machine (`probe_step_time`): about
+    /// 1 s per training step at batch 4.
     pub fn cpu() -> Config {
         Config {
             hidden: 64,
             heads: 4,
             rig_layers: 2,
-            motion_layers: 2,
+            motion_layers: 1,
             cross_layers: 1,
             bones: 32,
-            frames: 12,
-            points: 512,
+            frames: 8,
+            points: 256,
             neighbors: 8,
             z_local: 16,
             z_root: 8,

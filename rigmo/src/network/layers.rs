@@ -151,9 +151,18 @@ impl NeighborBlock {
         let y = self.norm.forward(x)?;
         let flat = y.reshape((b * n, h))?;
         let q = self.q.forward(&flat)?.reshape((b * n, 1, self.heads, d))?;
-        let gathered = flat.index_select(neighbors, 0)?; // [B·N·J, H]
-        let k = self.k.forward(&gathered)?.reshape((b * n, slots, self.heads, d))?;
-        let v = self.v.forward(&gathered)?.reshape((b * n, slots, self.heads, d))?;
+        // Project once per point, then gather: J times fewer matmul rows than projecting
+        // the gathered neighbours.
+        let k = self
+            .k
+            .forward(&flat)?
+            .index_select(neighbors, 0)?
+            .reshape((b * n, slots, self.heads, d))?;
+        let v = self
+            .v
+            .forward(&flat)?
+            .index_select(neighbors, 0)?
+            .reshape((b * n, slots, self.heads, d))?;
         let scores = (q.broadcast_mul(&k)?.sum(D::Minus1)? / (d as f64).sqrt())?; // [B·N, J, heads]
         let p = candle_nn::ops::softmax(&scores, 1)?.unsqueeze(D::Minus1)?;
         let out = p.broadcast_mul(&v)?.sum(1)?.reshape((b * n, h))?;

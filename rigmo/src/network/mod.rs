@@ -19,6 +19,7 @@
 pub mod config;
 pub mod data;
 pub mod decoder;
+pub mod infer;
 pub mod layers;
 pub mod motion_branch;
 pub mod rig_branch;

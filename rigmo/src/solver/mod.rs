@@ -223,6 +223,60 @@ pub fn solve(seq: &Sequence, cfg: &SolverConfig, progress: &mut dyn FnMut(Progre
     Ok((Rig::from_world_tracks(bones, influences, root, &world), report))
 }
 
+/// Solves from given initial weights (for example the RigMo network's Gaussian skinning)
+/// instead of clustering: transforms are fitted to them, then the same alternation,
+/// pruning and Gaussian fitting as [`solve`] run.
+/// `influences`: [N] over `k` bones.
+pub fn solve_from_influences(
+    seq: &Sequence,
+    cfg: &SolverConfig,
+    influences: Vec<Influences>,
+    k: usize,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<(Rig, SolveReport), RigError> {
+    validate(cfg)?;
+    let n = seq.vertices;
+    let t_count = seq.frame_count;
+    if influences.len() != n || k == 0 {
+        return Err(RigError::InvalidOption {
+            name: "initial weights",
+            reason: format!("{} rows over {k} bones for {n} vertices", influences.len()),
+        });
+    }
+    let diag = seq.diagonal();
+    let samples = sample_frames(t_count, cfg.sample_frames);
+    let labels: Vec<u32> = influences
+        .iter()
+        .map(|inf| inf.iter().max_by(|a, b| a.1.total_cmp(&b.1)).map_or(0, |(b, _)| b))
+        .collect();
+    let mut world = transforms::fit_hard(seq, &labels, k);
+    transforms::update(seq, &influences, &mut world, k);
+    let err = transforms::total_error(seq, &influences, &world, k);
+    let mut state = State {
+        k,
+        influences,
+        world,
+        err,
+        iterations_done: 0,
+        history: vec![crate::metrics::e_rms_from_sum(err, n, t_count, diag)],
+        reseeded: 0,
+    };
+    alternate(seq, cfg, &samples, &mut state, cfg.iterations, diag, progress);
+    let mut report = SolveReport {
+        bones_requested: cfg.bones,
+        iterations: state.iterations_done,
+        e_rms_history: state.history.clone(),
+        bones_reseeded: state.reseeded,
+        ..Default::default()
+    };
+    let (influences, world, kept) = prune(state.influences, state.world, k, t_count);
+    report.bones_used = kept;
+    report.bones_pruned = k - kept.min(k);
+    let bones = fit_gaussians(seq.rest, &influences, kept, diag);
+    let root = root_track(seq);
+    Ok((Rig::from_world_tracks(bones, influences, root, &world), report))
+}
+
 /// E_RMS at which a fit counts as exact: written positions are float32, whose relative
 /// precision (6e-8) is about 6e-5 in E_RMS units, so iterating further changes nothing a
 /// reader of the file can see.

@@ -1,0 +1,163 @@
+//! `rigmo train`: trains the RigMo network on generated articulated figures, optionally
+//! mixed with caches from disk, and writes EMA weights (safetensors) plus their config
+//! (`.json`) and a loss log (JSON lines).
+
+use crate::commands::progress_bar;
+use clap::Args;
+use rigmo::network::data::{generate_sequence, prepare_window, Rng, Window};
+use rigmo::network::train::{evaluate, TrainConfig, Trainer};
+use rigmo::network::Config;
+use rigmo_converter::readers::{self, ReadOptions};
+use rigmo_converter::{exit_code, writers, AnimatedMesh, ConvertError};
+use std::io::Write;
+use std::path::PathBuf;
+use std::time::Instant;
+
+#[derive(Args, Debug)]
+pub struct TrainArgs {
+    /// Network size: cpu, tiny or paper.
+    #[arg(long, default_value = "cpu")]
+    pub config: String,
+    /// Caches to train on besides the generated figures (any input rigmo reads, or
+    /// folders of them); windows of the config's frame count at random starts.
+    #[arg(long, value_name = "DIR")]
+    pub data: Vec<PathBuf>,
+    /// Output weights; MODEL.json (config) and MODEL.log.jsonl (losses) go beside it.
+    #[arg(long, value_name = "MODEL.safetensors")]
+    pub out: PathBuf,
+    #[arg(long, default_value_t = 2000)]
+    pub steps: usize,
+    #[arg(long, default_value_t = 4)]
+    pub batch: usize,
+    #[arg(long, default_value_t = 3e-4)]
+    pub lr: f64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Write the EMA weights every this many steps (a run killed midway keeps them).
+    #[arg(long, default_value_t = 250)]
+    pub checkpoint_every: usize,
+    /// Generated validation windows (a fixed seed, never trained on).
+    #[arg(long, default_value_t = 16)]
+    pub validation: usize,
+    #[arg(short, long)]
+    pub quiet: bool,
+}
+
+fn bad(name: &'static str, reason: String) -> ConvertError {
+    ConvertError::Rig {
+        path: PathBuf::from("command line"),
+        source: rigmo::RigError::InvalidOption { name, reason },
+    }
+}
+
+fn read_caches(dirs: &[PathBuf], frames: usize) -> Result<Vec<AnimatedMesh>, ConvertError> {
+    let mut out = Vec::new();
+    for d in dirs {
+        let assets = if crate::commands::is_batch(d) {
+            readers::discover_assets(d, None)?.into_iter().map(|a| a.input).collect()
+        } else {
+            vec![d.clone()]
+        };
+        for a in assets {
+            let m = readers::read_input(&a, &ReadOptions::default())?;
+            if m.frame_count() >= frames {
+                out.push(m);
+            } else {
+                tracing::warn!(
+                    "{}: {} frames, fewer than the window of {frames}; skipped",
+                    a.display(),
+                    m.frame_count()
+                );
+            }
+        }
+    }
+    Ok(out)
+}
+
+pub fn run(args: TrainArgs) -> Result<i32, ConvertError> {
+    let cfg = Config::by_name(&args.config).ok_or_else(|| bad("config", format!("'{}': use cpu, tiny or paper", args.config)))?;
+    if args.steps == 0 || args.batch == 0 {
+        return Err(bad("steps", "steps and batch must be at least 1".into()));
+    }
+    let caches = read_caches(&args.data, cfg.frames)?;
+    let tcfg = TrainConfig {
+        steps: args.steps,
+        batch: args.batch,
+        lr: args.lr,
+        warmup: (args.steps / 20).max(1),
+        seed: args.seed,
+        ..TrainConfig::default()
+    };
+    let dev = candle_core::Device::Cpu;
+    let ce = |e: candle_core::Error| bad("training", e.to_string());
+    let mut trainer = Trainer::new(&cfg, tcfg.clone(), &dev).map_err(ce)?;
+    let mut rng = Rng::new(args.seed);
+    let mut val_rng = Rng::new(args.seed.wrapping_add(1_000_003));
+    let validation: Vec<Window> = (0..args.validation)
+        .map(|_| prepare_window(&generate_sequence(&mut val_rng, cfg.points, cfg.frames), cfg.points, &cfg).0)
+        .collect();
+    let sample = |rng: &mut Rng| -> Window {
+        if !caches.is_empty() && rng.uniform() < 0.5 {
+            let m = &caches[(rng.uniform() * caches.len() as f64) as usize % caches.len()];
+            let start = (rng.uniform() * (m.frame_count() - cfg.frames + 1) as f64) as usize;
+            let n = m.vertices;
+            let frames = &m.frames[start * n..(start + cfg.frames) * n];
+            let (mut w, _, _) = prepare_window(frames, n, &cfg);
+            if w.points < cfg.points {
+                // Smaller meshes: top up with generated points would change the figure, so
+                // such windows are replaced by a generated one.
+                w = prepare_window(&generate_sequence(rng, cfg.points, cfg.frames), cfg.points, &cfg).0;
+            }
+            w
+        } else {
+            prepare_window(&generate_sequence(rng, cfg.points, cfg.frames), cfg.points, &cfg).0
+        }
+    };
+    let log_path = args.out.with_extension("log.jsonl");
+    let mut log = std::fs::File::create(&log_path).map_err(|e| ConvertError::Write {
+        path: log_path.clone(),
+        message: e.to_string(),
+    })?;
+    let cfg_json = serde_json::to_vec_pretty(&cfg).unwrap();
+    writers::write_atomic(&args.out.with_extension("json"), &cfg_json)?;
+    let bar = progress_bar(args.quiet, args.steps as u64);
+    let started = Instant::now();
+    let save = |trainer: &Trainer| -> Result<(), ConvertError> {
+        let tmp = args.out.with_extension("tmp.safetensors");
+        trainer.save_ema(&tmp).map_err(ce)?;
+        std::fs::rename(&tmp, &args.out).map_err(|e| ConvertError::Write {
+            path: args.out.clone(),
+            message: e.to_string(),
+        })
+    };
+    for step in 0..args.steps {
+        let windows: Vec<Window> = (0..args.batch).map(|_| sample(&mut rng)).collect();
+        let l = trainer.step(&windows).map_err(ce)?;
+        let rate = (step + 1) as f64 / started.elapsed().as_secs_f64().max(1e-9);
+        bar.set_position(step as u64 + 1);
+        bar.set_message(format!("loss {:.3e}  {rate:.2} steps/s", l.loss));
+        let mut entry = serde_json::json!({"step": l.step, "loss": l.loss, "mse": l.mse, "kl": l.kl, "lr": l.lr, "seconds": started.elapsed().as_secs_f64()});
+        let last = step + 1 == args.steps;
+        if (step + 1) % args.checkpoint_every == 0 || last {
+            let v = evaluate(&trainer.model, &validation, &dev).map_err(ce)?;
+            entry["val_mse"] = serde_json::json!(v);
+            save(&trainer)?;
+            tracing::info!("step {}: loss {:.4e}, validation MSE {v:.4e}, {rate:.2} steps/s", l.step, l.loss);
+        }
+        writeln!(log, "{entry}").map_err(|e| ConvertError::Write {
+            path: log_path.clone(),
+            message: e.to_string(),
+        })?;
+    }
+    bar.finish_and_clear();
+    println!(
+        "trained {} steps of the {} network in {:.0} s -> {} (config {}, log {})",
+        args.steps,
+        args.config,
+        started.elapsed().as_secs_f64(),
+        args.out.display(),
+        args.out.with_extension("json").display(),
+        log_path.display()
+    );
+    Ok(exit_code::OK)
+}

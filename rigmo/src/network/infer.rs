@@ -1,0 +1,113 @@
+//! Inference: a trained model's Gaussian bones for a whole sequence, in the sequence's own
+//! coordinates, and the full-resolution skinning weights they give (the same Gaussian
+//! weights, top-4 and renormalisation code the solver uses).
+
+use super::data::{batch, prepare_window};
+use super::train::new_model;
+use super::{Config, RigMoVae};
+use crate::gaussian::{gaussian_weights, GaussianBone};
+use crate::skinning::{resize_influences, Influences};
+use crate::RigError;
+use candle_core::Device;
+use glam::{DQuat, DVec3};
+use std::path::Path;
+
+fn candle_err(e: candle_core::Error) -> RigError {
+    RigError::InvalidOption {
+        name: "model",
+        reason: e.to_string(),
+    }
+}
+
+/// Loads weights written by `Trainer::save_ema` for `cfg`. A file that does not match the
+/// configuration (missing tensors, other shapes) is an error, never a silent fallback.
+pub fn load(path: &Path, cfg: &Config) -> Result<RigMoVae, RigError> {
+    let dev = Device::Cpu;
+    let (model, mut varmap) = new_model(cfg, 0, &dev).map_err(candle_err)?;
+    varmap.load(path).map_err(|e| RigError::InvalidOption {
+        name: "model",
+        reason: format!("{}: {e} (weights for another configuration?)", path.display()),
+    })?;
+    Ok(model)
+}
+
+/// The first `cfg.frames` frames of [T, N, 3] (ping-pong padded when the sequence is
+/// shorter, as the authors' data loader does).
+fn window_frames(frames: &[[f32; 3]], n: usize, want: usize) -> Vec<[f32; 3]> {
+    let t = frames.len() / n;
+    let mut out = Vec::with_capacity(want * n);
+    let mut idx: Vec<usize> = (0..t).collect();
+    if t > 1 {
+        idx.extend((1..t - 1).rev());
+    }
+    for f in 0..want {
+        let src = if t == 1 { 0 } else { idx[f % idx.len()] };
+        out.extend_from_slice(&frames[src * n..(src + 1) * n]);
+    }
+    out
+}
+
+/// Gaussian bones for the sequence [T, N, 3] (first frame = rest), in its coordinates.
+pub fn predict_bones(model: &RigMoVae, frames: &[[f32; 3]], n: usize) -> Result<Vec<GaussianBone>, RigError> {
+    let cfg = &model.cfg;
+    let window = window_frames(frames, n, cfg.frames);
+    let (w, norm, _) = prepare_window(&window, n, cfg);
+    let b = batch(std::slice::from_ref(&w), cfg.neighbors, &Device::Cpu).map_err(candle_err)?;
+    let out = model.forward(&b, None, true).map_err(candle_err)?;
+    let c: Vec<f32> = out.centers.flatten_all().and_then(|t| t.to_vec1()).map_err(candle_err)?;
+    let s: Vec<f32> = out.scales.flatten_all().and_then(|t| t.to_vec1()).map_err(candle_err)?;
+    let q: Vec<f32> = out.quats.flatten_all().and_then(|t| t.to_vec1()).map_err(candle_err)?;
+    let inv = 1.0 / norm.scale;
+    Ok((0..c.len() / 3)
+        .map(|k| GaussianBone {
+            center: DVec3::new(c[3 * k] as f64, c[3 * k + 1] as f64, c[3 * k + 2] as f64) * inv + DVec3::from(norm.centre),
+            scale: DVec3::new(s[3 * k] as f64, s[3 * k + 1] as f64, s[3 * k + 2] as f64) * inv,
+            rotation: DQuat::from_xyzw(q[4 * k + 1] as f64, q[4 * k + 2] as f64, q[4 * k + 3] as f64, q[4 * k] as f64).normalize(),
+        })
+        .collect())
+}
+
+/// Full-resolution top-`max_influences` weights from predicted bones.
+pub fn influences_from_bones(rest: &[DVec3], bones: &[GaussianBone], max_influences: usize) -> Vec<Influences> {
+    let dense = gaussian_weights(rest, bones);
+    resize_influences(&dense, bones.len(), max_influences)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::network::train::{TrainConfig, Trainer};
+
+    #[test]
+    fn saved_weights_load_back_and_predict_bones_in_world_units() {
+        let cfg = Config::tiny();
+        let dev = Device::Cpu;
+        let mut rng = crate::network::data::Rng::new(9);
+        let seq = crate::network::data::generate_sequence(&mut rng, 80, 6);
+        // World units far from the unit cube: bones must come back in them.
+        let world: Vec<[f32; 3]> = seq.iter().map(|p| [p[0] * 50.0 + 100.0, p[1] * 50.0, p[2] * 50.0 - 20.0]).collect();
+        let tr = Trainer::new(&cfg, TrainConfig::default(), &dev).unwrap();
+        let path = std::env::temp_dir().join(format!("rigmo-net-{}.safetensors", std::process::id()));
+        tr.save_ema(&path).unwrap();
+        let model = load(&path, &cfg).unwrap();
+        let bones = predict_bones(&model, &world, 80).unwrap();
+        assert_eq!(bones.len(), cfg.bones);
+        let (lo, hi) = crate::metrics::bbox(
+            &world[..80]
+                .iter()
+                .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+                .collect::<Vec<_>>(),
+        );
+        for b in &bones {
+            assert!(
+                b.center.cmpge(lo - 1.0).all() && b.center.cmple(hi + 1.0).all(),
+                "{:?} outside {lo}..{hi}",
+                b.center
+            );
+            assert!(b.scale.min_element() > 0.0);
+        }
+        // A file for another configuration is refused.
+        assert!(load(&path, &Config::cpu()).is_err());
+        std::fs::remove_file(&path).unwrap();
+    }
+}
