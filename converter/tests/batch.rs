@@ -3,20 +3,13 @@
 
 mod common;
 
-use common::golden_dir;
+use common::{golden_dir, rigmo};
 use serde_json::Value;
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
-
-fn rigmo() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_rigmo"))
-}
+use std::process::Output;
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("rigmo-batch-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::tmp("batch", name)
 }
 
 fn schema_root() -> PathBuf {

@@ -2,19 +2,11 @@
 
 mod common;
 
-use common::golden_dir;
+use common::{golden_dir, rigmo};
 use std::path::{Path, PathBuf};
-use std::process::Command;
-
-fn rigmo() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_rigmo"))
-}
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::env::temp_dir().join(format!("rigmo-cli-{}-{name}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
-    d
+    common::tmp("cli", name)
 }
 
 fn fox() -> PathBuf {

@@ -56,19 +56,10 @@ fn run_case(name: &str) -> anyhow::Result<()> {
             },
         )?;
         assert_eq!(t.frames.len(), mesh.frames.len(), "{name}: truth size");
-        let worst = t
-            .frames
-            .iter()
-            .zip(&mesh.frames)
-            .map(|(a, b)| (0..3).map(|c| (a[c] as f64 - b[c] as f64).powi(2)).sum::<f64>().sqrt())
-            .fold(0f64, f64::max);
-        let rest: Vec<glam::DVec3> = t.rest().iter().map(rigmo_converter::driver::to_dvec).collect();
-        let (lo, hi) = rigmo::metrics::bbox(&rest);
-        let diag = (hi - lo).length();
+        let worst = common::max_relative_difference(&t.frames, &mesh.frames, t.vertices);
         assert!(
-            worst <= exp.truth_tolerance * diag,
-            "{name}: reader differs from truth by {worst} ({:.3e} of the diagonal)",
-            worst / diag
+            worst <= exp.truth_tolerance,
+            "{name}: reader differs from truth by {worst:.3e} of the diagonal"
         );
         // Same faces, same winding (each triangle up to rotation of its corners).
         let canon = |tris: &[[u32; 3]]| {

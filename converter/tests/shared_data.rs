@@ -3,6 +3,8 @@
 //! shared_data -- --ignored` (`.ci/run` does so when the folder exists). Each test fails,
 //! not skips, when the data is missing.
 
+mod common;
+
 use rigmo_converter::readers::{read_input, ReadOptions};
 use std::path::PathBuf;
 
@@ -25,27 +27,15 @@ fn alembic_files_equal_their_sequences() -> anyhow::Result<()> {
         let a = read_input(&shared().join("alembic").join(abc), &ReadOptions::default())?;
         let s = read_input(&shared().join("sequences").join(seq).join("anim.pc2"), &ReadOptions::default())?;
         assert_eq!((a.vertices, a.frame_count()), (s.vertices, s.frame_count()), "{abc}: N, T");
-        let rest: Vec<glam::DVec3> = s.rest().iter().map(rigmo_converter::driver::to_dvec).collect();
-        let (lo, hi) = rigmo::metrics::bbox(&rest);
-        let diag = (hi - lo).length();
-        let worst = a
-            .frames
-            .iter()
-            .zip(&s.frames)
-            .map(|(p, q)| (0..3).map(|c| (p[c] as f64 - q[c] as f64).powi(2)).sum::<f64>().sqrt())
-            .fold(0.0, f64::max);
+        let worst = common::max_relative_difference(&s.frames, &a.frames, s.vertices);
         println!(
             "{abc}: N={} T={} fps={} max difference {:.3e} of the diagonal",
             a.vertices,
             a.frame_count(),
             a.fps,
-            worst / diag
+            worst
         );
-        assert!(
-            worst < 1e-6 * diag,
-            "{abc}: differs from {seq} by {:.3e} of the diagonal",
-            worst / diag
-        );
+        assert!(worst < 1e-6, "{abc}: differs from {seq} by {:.3e} of the diagonal", worst);
         let meta: serde_json::Value = serde_json::from_slice(&std::fs::read(shared().join("sequences").join(seq).join("meta.json"))?)?;
         if let Some(fps) = meta["fps"].as_f64() {
             assert!((a.fps - fps).abs() < 1e-6, "{abc}: fps {} but the sequence says {fps}", a.fps);

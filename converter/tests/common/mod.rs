@@ -94,6 +94,33 @@ pub fn evaluate_glb(bytes: &[u8]) -> anyhow::Result<Vec<Vec<[f64; 3]>>> {
     Ok(out)
 }
 
+/// The largest point distance between two [T, N] caches, as a fraction of the first
+/// frame's bounding-box diagonal of `truth` (its first `n` points).
+pub fn max_relative_difference(truth: &[[f32; 3]], other: &[[f32; 3]], n: usize) -> f64 {
+    assert_eq!(truth.len(), other.len(), "cache sizes differ");
+    let worst = truth
+        .iter()
+        .zip(other)
+        .map(|(a, b)| (0..3).map(|c| (a[c] as f64 - b[c] as f64).powi(2)).sum::<f64>().sqrt())
+        .fold(0.0, f64::max);
+    let rest: Vec<glam::DVec3> = truth[..n].iter().map(rigmo_converter::driver::to_dvec).collect();
+    let (lo, hi) = rigmo::metrics::bbox(&rest);
+    worst / (hi - lo).length()
+}
+
+/// The `rigmo` binary under test.
+pub fn rigmo() -> std::process::Command {
+    std::process::Command::new(env!("CARGO_BIN_EXE_rigmo"))
+}
+
+/// A fresh, empty temporary folder named after the test binary's process and `name`.
+pub fn tmp(prefix: &str, name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("rigmo-{prefix}-{}-{name}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).unwrap();
+    d
+}
+
 /// POSITION as stored: float, or the integer types KHR_mesh_quantization allows (read as
 /// plain numbers; the dequantisation lives in the inverse bind matrices), honouring
 /// byteStride.

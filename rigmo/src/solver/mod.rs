@@ -167,7 +167,7 @@ pub fn solve(seq: &Sequence, cfg: &SolverConfig, progress: &mut dyn FnMut(Progre
     let diag = seq.diagonal();
     let samples = sample_frames(t_count, cfg.sample_frames);
 
-    let mut report = SolveReport {
+    let report = SolveReport {
         bones_requested: cfg.bones,
         ..Default::default()
     };
@@ -179,16 +179,7 @@ pub fn solve(seq: &Sequence, cfg: &SolverConfig, progress: &mut dyn FnMut(Progre
         let k = labels.iter().copied().max().map_or(1, |m| m as usize + 1);
         let influences: Vec<Influences> = labels.iter().map(|&l| Influences::one_hot(l)).collect();
         let world = transforms::fit_hard(seq, &labels, k);
-        let err = transforms::total_error(seq, &influences, &world, k);
-        let mut state = State {
-            k,
-            influences,
-            world,
-            err,
-            iterations_done: 0,
-            history: vec![crate::metrics::e_rms_from_sum(err, n, t_count, diag)],
-            reseeded: 0,
-        };
+        let mut state = State::start(seq, influences, world, k, diag);
         let pilot = if cfg.restarts > 1 {
             cfg.pilot_iterations.min(cfg.iterations)
         } else {
@@ -208,19 +199,21 @@ pub fn solve(seq: &Sequence, cfg: &SolverConfig, progress: &mut dyn FnMut(Progre
     let mut state = chosen.expect("at least one start");
     let left = cfg.iterations.saturating_sub(state.iterations_done);
     alternate(seq, cfg, &samples, &mut state, left, diag, progress);
+    Ok(finish(seq, state, report, k_req, diag))
+}
+
+/// 3. Drops bones without weight, describes each kept bone as a Gaussian, factors out the
+/// root track, and completes the report.
+fn finish(seq: &Sequence, state: State, mut report: SolveReport, k_req: usize, diag: f64) -> (Rig, SolveReport) {
     report.iterations = state.iterations_done;
     report.e_rms_history = state.history.clone();
     report.bones_reseeded = state.reseeded;
-    let k = state.k;
-    let (influences, world) = (state.influences, state.world);
-
-    // 3. Drop bones without weight, then describe each kept bone as a Gaussian.
-    let (influences, world, kept) = prune(influences, world, k, t_count);
+    let (influences, world, kept) = prune(state.influences, state.world, state.k, seq.frame_count);
     report.bones_used = kept;
     report.bones_pruned = k_req - kept.min(k_req);
     let bones = fit_gaussians(seq.rest, &influences, kept, diag);
     let root = root_track(seq);
-    Ok((Rig::from_world_tracks(bones, influences, root, &world), report))
+    (Rig::from_world_tracks(bones, influences, root, &world), report)
 }
 
 /// Solves from given initial weights (for example the RigMo network's Gaussian skinning)
@@ -251,30 +244,13 @@ pub fn solve_from_influences(
         .collect();
     let mut world = transforms::fit_hard(seq, &labels, k);
     transforms::update(seq, &influences, &mut world, k);
-    let err = transforms::total_error(seq, &influences, &world, k);
-    let mut state = State {
-        k,
-        influences,
-        world,
-        err,
-        iterations_done: 0,
-        history: vec![crate::metrics::e_rms_from_sum(err, n, t_count, diag)],
-        reseeded: 0,
-    };
+    let mut state = State::start(seq, influences, world, k, diag);
     alternate(seq, cfg, &samples, &mut state, cfg.iterations, diag, progress);
-    let mut report = SolveReport {
+    let report = SolveReport {
         bones_requested: cfg.bones,
-        iterations: state.iterations_done,
-        e_rms_history: state.history.clone(),
-        bones_reseeded: state.reseeded,
         ..Default::default()
     };
-    let (influences, world, kept) = prune(state.influences, state.world, k, t_count);
-    report.bones_used = kept;
-    report.bones_pruned = k - kept.min(k);
-    let bones = fit_gaussians(seq.rest, &influences, kept, diag);
-    let root = root_track(seq);
-    Ok((Rig::from_world_tracks(bones, influences, root, &world), report))
+    Ok(finish(seq, state, report, k, diag))
 }
 
 /// E_RMS at which a fit counts as exact: written positions are float32, whose relative
@@ -292,6 +268,21 @@ struct State {
     iterations_done: usize,
     history: Vec<f64>,
     reseeded: usize,
+}
+
+impl State {
+    fn start(seq: &Sequence, influences: Vec<Influences>, world: Vec<Rigid>, k: usize, diag: f64) -> State {
+        let err = transforms::total_error(seq, &influences, &world, k);
+        State {
+            k,
+            influences,
+            world,
+            err,
+            iterations_done: 0,
+            history: vec![crate::metrics::e_rms_from_sum(err, seq.vertices, seq.frame_count, diag)],
+            reseeded: 0,
+        }
+    }
 }
 
 /// Runs up to `iterations` weight/transform alternations on `state`, stopping early on
