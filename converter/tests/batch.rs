@@ -240,6 +240,8 @@ fn single_report_matches_the_schema_and_hash_tracks_inputs() {
     };
     let a = report("a.json", &[]);
     assert_valid_report(&a);
+    // The README's example report stays valid too.
+    assert_valid_report(&load(&Path::new(env!("CARGO_MANIFEST_DIR")).join("../docs/example-report.json")));
     // The schema has teeth: a report missing its metrics, or with a bad hash, is refused.
     let mut broken = a.clone();
     broken.as_object_mut().unwrap().remove("metrics");
