@@ -69,7 +69,7 @@ def main(data_path, out_path):
     p.subplot(0, 2)
     p.add_text(f"error at worst frame {d['worst_frame']}", font_size=10, color="black")
     p.add_mesh(posed, scalars="error x1000/diag", cmap="inferno", smooth_shading=True,
-               scalar_bar_args={"title": "error x1000/diag", "color": "black"})
+               scalar_bar_args={"title": "error x1000/diag", "color": "black", "fmt": "%.3g", "n_labels": 3})
 
     # Look along the rest pose's thinnest bounding-box axis, at its broadest side; keep the
     # stage's up axis (Y) up unless that is the view axis.
