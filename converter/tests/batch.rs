@@ -80,22 +80,13 @@ fn batch_converts_mirrors_carries_on_and_reports() {
     let d = tmp("main");
     let root = asset_tree(&d);
     let root_s = root.to_str().unwrap();
-    let o = run(
-        &d,
-        &[
-            "convert",
-            root_s,
-            "-o",
-            "out",
-            "--formats",
-            "glb,pc2",
-            "--bones",
-            "6",
-            "-q",
-            "--report",
-            "batch.json",
-        ],
-    );
+    // Every run of this test: the same tree, output folder, formats and bones, plus `extra`.
+    let run_batch = |bones: &str, extra: &[&str]| {
+        let mut args = vec!["convert", root_s, "-o", "out", "--formats", "glb,pc2", "--bones", bones, "-q"];
+        args.extend_from_slice(extra);
+        run(&d, &args)
+    };
+    let o = run_batch("6", &["--report", "batch.json"]);
     assert_eq!(
         o.status.code(),
         Some(6),
@@ -130,25 +121,11 @@ fn batch_converts_mirrors_carries_on_and_reports() {
     }
 
     // A second run skips what is up to date; --force and changed options redo it.
-    let o = run(&d, &["convert", root_s, "-o", "out", "--formats", "glb,pc2", "--bones", "6", "-q"]);
+    let o = run_batch("6", &[]);
     assert!(String::from_utf8_lossy(&o.stdout).contains("0 converted, 2 up to date, 1 failed"));
-    let o = run(
-        &d,
-        &[
-            "convert",
-            root_s,
-            "-o",
-            "out",
-            "--formats",
-            "glb,pc2",
-            "--bones",
-            "6",
-            "-q",
-            "--force",
-        ],
-    );
+    let o = run_batch("6", &["--force"]);
     assert!(String::from_utf8_lossy(&o.stdout).contains("2 converted, 0 up to date, 1 failed"));
-    let o = run(&d, &["convert", root_s, "-o", "out", "--formats", "glb,pc2", "--bones", "5", "-q"]);
+    let o = run_batch("5", &[]);
     assert!(String::from_utf8_lossy(&o.stdout).contains("2 converted, 0 up to date, 1 failed"));
 
     // --deps: Makefile depfile lines, one per asset, naming the cache and its mesh.
