@@ -77,17 +77,193 @@ impl Sampler {
     }
 }
 
+/// Every index one glTF object gives into another array is inside it (the gltf crate's
+/// validation assumes so for some of them and would panic). Works on `.gltf` JSON and on
+/// the JSON chunk of a `.glb`; anything unparsable is left to the gltf crate to report.
+fn check_references(bytes: &[u8]) -> Result<(), String> {
+    use serde_json::Value;
+    let json: &[u8] = if bytes.starts_with(b"glTF") && bytes.len() >= 20 {
+        let len = u32::from_le_bytes([bytes[12], bytes[13], bytes[14], bytes[15]]) as usize;
+        match bytes.get(20..20usize.saturating_add(len)) {
+            Some(j) => j,
+            None => return Ok(()),
+        }
+    } else {
+        bytes
+    };
+    // The gltf crate skips unknown fields without checking their UTF-8, so read lossily
+    // here: the references must be checked whenever the crate would accept the file.
+    let Ok(doc) = serde_json::from_str::<Value>(&String::from_utf8_lossy(json)) else {
+        return Ok(());
+    };
+    let count = |key: &str| doc.get(key).and_then(Value::as_array).map_or(0, |a| a.len());
+    let check = |v: Option<&Value>, array: &str, what: &str| -> Result<(), String> {
+        match v {
+            None => Ok(()),
+            Some(v) => match v.as_u64() {
+                Some(i) if (i as usize) < count(array) => Ok(()),
+                _ => Err(format!("{what} = {v} is not an index into {array} ({} entries)", count(array))),
+            },
+        }
+    };
+    let items = |key: &str| doc.get(key).and_then(Value::as_array).cloned().unwrap_or_default();
+    // Enumerations the crate's validation unwraps once parsed.
+    let one_of = |v: Option<&Value>, allowed: &[&str], what: &str| -> Result<(), String> {
+        match v {
+            Some(v) if !v.as_str().is_some_and(|s| allowed.contains(&s)) => Err(format!("{what} = {v} is not one of {allowed:?}")),
+            _ => Ok(()),
+        }
+    };
+    for a in items("accessors") {
+        check(a.get("bufferView"), "bufferViews", "accessor.bufferView")?;
+        one_of(
+            a.get("type"),
+            &["SCALAR", "VEC2", "VEC3", "VEC4", "MAT2", "MAT3", "MAT4"],
+            "accessor.type",
+        )?;
+        if let Some(c) = a.get("componentType") {
+            if !c.as_u64().is_some_and(|c| [5120, 5121, 5122, 5123, 5125, 5126].contains(&c)) {
+                return Err(format!("accessor.componentType = {c} is not a glTF component type"));
+            }
+        }
+    }
+    // Relative buffer URIs are percent-decoded by the crate, which panics when the result
+    // is not UTF-8.
+    for b in items("buffers") {
+        if let Some(uri) = b.get("uri").and_then(Value::as_str).filter(|u| !u.contains(':')) {
+            let raw = uri.as_bytes();
+            let mut decoded = Vec::with_capacity(raw.len());
+            let mut i = 0;
+            while i < raw.len() {
+                let hex = |c: u8| (c as char).to_digit(16);
+                match (raw[i], raw.get(i + 1).and_then(|c| hex(*c)), raw.get(i + 2).and_then(|c| hex(*c))) {
+                    (b'%', Some(h), Some(l)) => {
+                        decoded.push((h * 16 + l) as u8);
+                        i += 3;
+                    }
+                    (c, _, _) => {
+                        decoded.push(c);
+                        i += 1;
+                    }
+                }
+            }
+            if String::from_utf8(decoded).is_err() {
+                return Err(format!("buffer uri {uri:?} does not percent-decode to UTF-8"));
+            }
+        }
+    }
+    for v in items("bufferViews") {
+        check(v.get("buffer"), "buffers", "bufferView.buffer")?;
+    }
+    for m in items("meshes") {
+        for p in m.get("primitives").and_then(Value::as_array).cloned().unwrap_or_default() {
+            for (_, a) in p.get("attributes").and_then(Value::as_object).cloned().unwrap_or_default() {
+                check(Some(&a), "accessors", "primitive attribute")?;
+            }
+            check(p.get("indices"), "accessors", "primitive.indices")?;
+            if let Some(m) = p.get("mode") {
+                if !m.as_u64().is_some_and(|m| m <= 6) {
+                    return Err(format!("primitive.mode = {m} is not a glTF primitive mode"));
+                }
+            }
+            for t in p.get("targets").and_then(Value::as_array).cloned().unwrap_or_default() {
+                for (_, a) in t.as_object().cloned().unwrap_or_default() {
+                    check(Some(&a), "accessors", "morph target attribute")?;
+                }
+            }
+        }
+    }
+    for n in items("nodes") {
+        check(n.get("mesh"), "meshes", "node.mesh")?;
+        check(n.get("skin"), "skins", "node.skin")?;
+        for c in n.get("children").and_then(Value::as_array).cloned().unwrap_or_default() {
+            check(Some(&c), "nodes", "node.children")?;
+        }
+    }
+    for s in items("skins") {
+        check(s.get("inverseBindMatrices"), "accessors", "skin.inverseBindMatrices")?;
+        for j in s.get("joints").and_then(Value::as_array).cloned().unwrap_or_default() {
+            check(Some(&j), "nodes", "skin.joints")?;
+        }
+    }
+    for s in items("scenes") {
+        for n in s.get("nodes").and_then(Value::as_array).cloned().unwrap_or_default() {
+            check(Some(&n), "nodes", "scene.nodes")?;
+        }
+    }
+    for a in items("animations") {
+        let samplers = a.get("samplers").and_then(Value::as_array).cloned().unwrap_or_default();
+        for s in &samplers {
+            check(s.get("input"), "accessors", "sampler.input")?;
+            check(s.get("output"), "accessors", "sampler.output")?;
+            one_of(s.get("interpolation"), &["LINEAR", "STEP", "CUBICSPLINE"], "sampler.interpolation")?;
+        }
+        for c in a.get("channels").and_then(Value::as_array).cloned().unwrap_or_default() {
+            if let Some(i) = c.get("sampler") {
+                if i.as_u64().is_none_or(|i| i as usize >= samplers.len()) {
+                    return Err(format!("channel.sampler = {i} is not one of {} samplers", samplers.len()));
+                }
+            }
+            check(c.get("target").and_then(|t| t.get("node")), "nodes", "channel.target.node")?;
+            let target_path = c.get("target").and_then(|t| t.get("path"));
+            one_of(target_path, &["translation", "rotation", "scale", "weights"], "channel.target.path")?;
+            // Output component types the crate's animation reader handles for each path.
+            let output_type = c
+                .get("sampler")
+                .and_then(Value::as_u64)
+                .and_then(|i| samplers.get(i as usize))
+                .and_then(|s| s.get("output"))
+                .and_then(Value::as_u64)
+                .and_then(|i| doc["accessors"].get(i as usize))
+                .and_then(|a| a.get("componentType"))
+                .and_then(Value::as_u64);
+            let allowed: &[u64] = match target_path.and_then(Value::as_str) {
+                Some("translation") | Some("scale") => &[5126],
+                Some("rotation") | Some("weights") => &[5120, 5121, 5122, 5123, 5126],
+                _ => &[5120, 5121, 5122, 5123, 5125, 5126],
+            };
+            if let Some(t) = output_type {
+                if !allowed.contains(&t) {
+                    return Err(format!(
+                        "a {} channel's output has component type {t}",
+                        target_path.unwrap_or(&Value::Null)
+                    ));
+                }
+            }
+        }
+    }
+    check(doc.get("scene"), "scenes", "scene")?;
+    Ok(())
+}
+
 /// `animation`: the clip to sample (index into the file's animations); default: the first
 /// one that drives morph weights.
 pub fn read_gltf_morph(path: &Path, fps: Option<f64>, animation: Option<usize>) -> Result<AnimatedMesh, ConvertError> {
+    let bytes = std::fs::read(path).map_err(|e| ConvertError::io(path, e))?;
+    parse_gltf_morph(&bytes, path, Some(path.parent().unwrap_or(Path::new("."))), fps, animation)
+}
+
+/// As [`read_gltf_morph`] on bytes already read; external buffers resolve against
+/// `base_dir` (with `None`, only embedded and GLB buffers load; the fuzzer uses that).
+pub fn parse_gltf_morph(
+    bytes: &[u8],
+    path: &Path,
+    base_dir: Option<&Path>,
+    fps: Option<f64>,
+    animation: Option<usize>,
+) -> Result<AnimatedMesh, ConvertError> {
     let bad = |m: String| ConvertError::invalid(path, m);
-    let gltf = gltf::Gltf::open(path).map_err(|e| match e {
+    check_references(bytes).map_err(|m| bad(format!("not a valid glTF file: {m}")))?;
+    // The gltf crate's validation indexes some arrays unchecked; `check_references` rules
+    // out what is known, and a panic on anything else still becomes an error.
+    let parsed = std::panic::catch_unwind(|| gltf::Gltf::from_slice(bytes))
+        .map_err(|_| bad("not a valid glTF file (the glTF parser failed on it)".into()))?;
+    let gltf = parsed.map_err(|e| match e {
         gltf::Error::Io(io) => ConvertError::io(path, io),
         other => bad(format!("not a readable glTF file: {other}")),
     })?;
-    let base_dir = path.parent().unwrap_or(Path::new("."));
     let buffers =
-        gltf::import_buffers(&gltf.document, Some(base_dir), gltf.blob.clone()).map_err(|e| bad(format!("cannot load buffers: {e}")))?;
+        gltf::import_buffers(&gltf.document, base_dir, gltf.blob.clone()).map_err(|e| bad(format!("cannot load buffers: {e}")))?;
     let doc = &gltf.document;
     let get = |b: gltf::Buffer| buffers.get(b.index()).map(|d| &d.0[..]);
 
@@ -308,7 +484,7 @@ pub fn read_gltf_morph(path: &Path, fps: Option<f64>, animation: Option<usize>) 
     for b in doc.buffers() {
         if let gltf::buffer::Source::Uri(uri) = b.source() {
             if !uri.starts_with("data:") {
-                files.push(base_dir.join(uri));
+                files.push(base_dir.unwrap_or(Path::new(".")).join(uri));
             }
         }
     }
@@ -326,4 +502,49 @@ pub fn read_gltf_morph(path: &Path, fps: Option<f64>, animation: Option<usize>) 
             warnings: Vec::new(),
         },
     })
+}
+
+#[cfg(test)]
+mod reject_tests {
+    use super::*;
+
+    fn parse(json: &str) -> Result<AnimatedMesh, ConvertError> {
+        parse_gltf_morph(json.as_bytes(), Path::new("t.gltf"), None, Some(10.0), None)
+    }
+
+    /// Each of these made the gltf crate panic (found by `cargo fuzz run gltf`); they must
+    /// be refused with an error that says what is wrong.
+    #[test]
+    fn files_the_gltf_crate_would_panic_on_are_refused() {
+        let cases = [
+            (
+                r#"{"asset":{"version":"2.0"},"meshes":[{"primitives":[{"attributes":{"POSITION":0}}]}]}"#,
+                "accessors",
+            ),
+            (
+                r#"{"asset":{"version":"2.0"},"nodes":[{}],"accessors":[{"componentType":5126,"count":1,"type":"SCALAR"}],
+                   "animations":[{"samplers":[{"input":0,"output":0}],"channels":[{"sampler":0,"target":{"node":0,"path":"wigehts"}}]}]}"#,
+                "channel.target.path",
+            ),
+            (
+                r#"{"asset":{"version":"2.0"},"nodes":[{}],"accessors":[{"componentType":5126,"count":1,"type":"SCALAR"},{"componentType":5125,"count":1,"type":"SCALAR"}],
+                   "animations":[{"samplers":[{"input":0,"output":1}],"channels":[{"sampler":0,"target":{"node":0,"path":"weights"}}]}]}"#,
+                "component type 5125",
+            ),
+            (
+                r#"{"asset":{"version":"2.0"},"buffers":[{"byteLength":4,"uri":"a%ff.bin"}]}"#,
+                "percent-decode",
+            ),
+            (
+                r#"{"asset":{"version":"2.0"},"accessors":[{"componentType":7,"count":1,"type":"SCALAR"}]}"#,
+                "componentType",
+            ),
+        ];
+        for (json, why) in cases {
+            match parse(json) {
+                Err(ConvertError::Invalid { message, .. }) => assert!(message.contains(why), "{message}"),
+                other => panic!("expected an error about {why}, got {:?}", other.map(|m| m.vertices)),
+            }
+        }
+    }
 }
