@@ -21,9 +21,10 @@ Exit codes:
   6  batch: at least one input failed (the others were converted)
   7  an output needs a component that is not installed (usd-core for USD)";
 
-/// rigmo turns vertex-cached mesh animation (PC2, MDD, OBJ folders, glTF morph animation)
-/// into a skinned mesh: K rigid bones with Gaussian extents, per-frame SE(3) tracks and
-/// top-4 skinning weights, written as a standard skinned glTF 2.0 asset.
+/// rigmo turns vertex-cached mesh animation (PC2, MDD, OBJ folders, glTF morph animation,
+/// Alembic) into a skinned mesh: K rigid bones with Gaussian extents, per-frame SE(3)
+/// tracks and top-4 skinning weights, written as a standard skinned glTF 2.0 or UsdSkel
+/// asset.
 #[derive(Parser, Debug)]
 #[command(name = "rigmo", version, after_help = AFTER_HELP)]
 pub struct Cli {
@@ -33,12 +34,12 @@ pub struct Cli {
 
 #[derive(Subcommand, Debug)]
 pub enum Command {
-    /// Convert one cache to a skinned asset.
+    /// Convert one cache to a skinned asset, or every asset below a folder (batch mode).
     ///
     /// The rig is found by the per-sequence solver: motion-aware clustering into rigid
-    /// parts, then alternating closed-form weight (simplex least squares, at most
-    /// --max-influences per vertex) and transform (weighted Procrustes) steps. The RigMo
-    /// network initialisation is not part of this build.
+    /// parts (or, with --init network, the RigMo network's Gaussian bones), then
+    /// alternating closed-form weight (simplex least squares, at most --max-influences per
+    /// vertex) and transform (weighted Procrustes) steps.
     #[command(after_help = AFTER_HELP)]
     Convert(ConvertArgs),
     /// Print what a reader sees in a cache: vertices, frames, fps, bounding box, topology.
