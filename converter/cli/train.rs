@@ -36,6 +36,10 @@ pub struct TrainArgs {
     /// Write the EMA weights every this many steps (a run killed midway keeps them).
     #[arg(long, default_value_t = 250)]
     pub checkpoint_every: usize,
+    /// Continue a run: start from the weights at --out and the last step in its log, and
+    /// append to the log (--steps is the total, not the number of new steps).
+    #[arg(long)]
+    pub resume: bool,
     /// Generated validation windows (a fixed seed, never trained on).
     #[arg(long, default_value_t = 16)]
     pub validation: usize,
@@ -91,7 +95,24 @@ pub fn run(args: TrainArgs) -> Result<i32, ConvertError> {
     let dev = candle_core::Device::Cpu;
     let ce = |e: candle_core::Error| bad("training", e.to_string());
     let mut trainer = Trainer::new(&cfg, tcfg.clone(), &dev).map_err(ce)?;
-    let mut rng = Rng::new(args.seed);
+    let log_path = args.out.with_extension("log.jsonl");
+    let first_step = if args.resume {
+        let done = std::fs::read_to_string(&log_path)
+            .map_err(|e| ConvertError::io(&log_path, e))?
+            .lines()
+            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+            .filter_map(|v| v["step"].as_u64())
+            .max()
+            .unwrap_or(0) as usize;
+        trainer
+            .resume(&args.out, done)
+            .map_err(|e| bad("resume", format!("{}: {e}", args.out.display())))?;
+        done
+    } else {
+        0
+    };
+    // A resumed run draws different windows from a fresh one of the same seed.
+    let mut rng = Rng::new(args.seed.wrapping_add(first_step as u64));
     let mut val_rng = Rng::new(args.seed.wrapping_add(1_000_003));
     let validation: Vec<Window> = (0..args.validation)
         .map(|_| prepare_window(&generate_sequence(&mut val_rng, cfg.points, cfg.frames), cfg.points, &cfg).0)
@@ -113,11 +134,16 @@ pub fn run(args: TrainArgs) -> Result<i32, ConvertError> {
             prepare_window(&generate_sequence(rng, cfg.points, cfg.frames), cfg.points, &cfg).0
         }
     };
-    let log_path = args.out.with_extension("log.jsonl");
-    let mut log = std::fs::File::create(&log_path).map_err(|e| ConvertError::Write {
-        path: log_path.clone(),
-        message: e.to_string(),
-    })?;
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(args.resume)
+        .write(true)
+        .truncate(!args.resume)
+        .open(&log_path)
+        .map_err(|e| ConvertError::Write {
+            path: log_path.clone(),
+            message: e.to_string(),
+        })?;
     let cfg_json = serde_json::to_vec_pretty(&cfg).unwrap();
     writers::write_atomic(&args.out.with_extension("json"), &cfg_json)?;
     let bar = progress_bar(args.quiet, args.steps as u64);
@@ -130,10 +156,10 @@ pub fn run(args: TrainArgs) -> Result<i32, ConvertError> {
             message: e.to_string(),
         })
     };
-    for step in 0..args.steps {
+    for step in first_step..args.steps {
         let windows: Vec<Window> = (0..args.batch).map(|_| sample(&mut rng)).collect();
         let l = trainer.step(&windows).map_err(ce)?;
-        let rate = (step + 1) as f64 / started.elapsed().as_secs_f64().max(1e-9);
+        let rate = (step + 1 - first_step) as f64 / started.elapsed().as_secs_f64().max(1e-9);
         bar.set_position(step as u64 + 1);
         bar.set_message(format!("loss {:.3e}  {rate:.2} steps/s", l.loss));
         let mut entry = serde_json::json!({"step": l.step, "loss": l.loss, "mse": l.mse, "kl": l.kl, "lr": l.lr, "seconds": started.elapsed().as_secs_f64()});

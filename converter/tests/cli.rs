@@ -181,6 +181,34 @@ fn trains_a_network_and_converts_with_it() {
     let log = std::fs::read_to_string(d.join("m.log.jsonl")).unwrap();
     assert_eq!(log.lines().count(), 3);
     assert!(log.lines().last().unwrap().contains("val_mse"));
+    // --resume continues from the saved weights and the log's last step up to --steps.
+    let o = rigmo()
+        .args([
+            "train",
+            "--config",
+            "tiny",
+            "--steps",
+            "5",
+            "--batch",
+            "2",
+            "--validation",
+            "2",
+            "--checkpoint-every",
+            "2",
+            "-q",
+            "--resume",
+            "--out",
+        ])
+        .arg(&model)
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let log = std::fs::read_to_string(d.join("m.log.jsonl")).unwrap();
+    let steps: Vec<u64> = log
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["step"].as_u64().unwrap())
+        .collect();
+    assert_eq!(steps, [1, 2, 3, 4, 5]);
     let out = d.join("n.glb");
     let o = rigmo()
         .args(["convert", fox().to_str().unwrap(), "-q", "--init", "network", "--model"])

@@ -156,6 +156,18 @@ impl Trainer {
         })
     }
 
+    /// Continues from saved weights (`save_ema`) at step `step`: the weights and their EMA
+    /// start from the file and the learning-rate schedule from `step`. Optimiser moments
+    /// start afresh (they are not saved).
+    pub fn resume(&mut self, path: &std::path::Path, step: usize) -> Result<()> {
+        self.varmap.load(path)?;
+        for (v, e) in &mut self.ema {
+            *e = v.as_tensor().copy()?;
+        }
+        self.step = step;
+        Ok(())
+    }
+
     /// One optimisation step on `windows` (all of one size). Returns the logged losses.
     pub fn step(&mut self, windows: &[Window]) -> Result<StepLog> {
         let b = batch(windows, self.model.cfg.neighbors, &self.device)?;
