@@ -2,7 +2,9 @@
 //! of its layout, in parallel, skipping assets whose outputs are up to date, and carrying
 //! on past a bad file.
 
-use crate::commands::{check_outputs, convert_asset, depfile_line, output_kind, progress_bar, read_options, summary_line, ConvertArgs};
+use crate::commands::{
+    check_outputs, convert_asset, depfile_line, input_files, output_kind, progress_bar, read_options, summary_line, ConvertArgs,
+};
 use rayon::prelude::*;
 use rigmo_converter::readers::{self, Asset};
 use rigmo_converter::{exit_code, report, ConvertError, Settings};
@@ -39,13 +41,7 @@ fn plan(asset: Asset, out_dir: &Path, settings: &Settings, previews: bool) -> Pl
 
 fn convert_planned(p: &Planned, args: &ConvertArgs, settings: &Settings) -> Result<Outcome, ConvertError> {
     let read_opts = read_options(&args.input, settings);
-    let mut deps = readers::dependencies(&p.asset.input, &read_opts)?;
-    if settings.init == "network" {
-        if let Some(m) = &settings.model {
-            deps.push(m.clone());
-            deps.push(m.with_extension("json"));
-        }
-    }
+    let deps = input_files(&p.asset.input, &read_opts, settings)?;
     let hash = report::content_hash(&deps, settings)?;
     let fresh =
         !args.force && p.outputs.iter().all(|o| o.exists()) && report::recorded_hash(&p.report_path).as_deref() == Some(hash.as_str());
@@ -106,7 +102,7 @@ pub fn run(args: &ConvertArgs, settings: &Settings) -> Result<i32, ConvertError>
     if args.deps {
         let read_opts = read_options(&args.input, settings);
         for p in &planned {
-            let deps = readers::dependencies(&p.asset.input, &read_opts)?;
+            let deps = input_files(&p.asset.input, &read_opts, settings)?;
             println!("{}", depfile_line(&p.outputs, &deps));
         }
         return Ok(exit_code::OK);

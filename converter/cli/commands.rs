@@ -563,6 +563,18 @@ pub(crate) fn is_batch(input: &Path) -> bool {
         && readers::objseq::frame_files(input).map(|f| f.is_empty()).unwrap_or(true)
 }
 
+/// Every file a conversion of `input` reads: the input's own files and, with
+/// `--init network`, the model and its config. What `--deps` prints and the content hash
+/// covers.
+pub(crate) fn input_files(input: &Path, read_opts: &ReadOptions, settings: &Settings) -> Result<Vec<PathBuf>, ConvertError> {
+    let mut files = readers::dependencies(input, read_opts)?;
+    if let (Some(model), "network") = (&settings.model, settings.init.as_str()) {
+        files.push(model.clone());
+        files.push(model.with_extension("json"));
+    }
+    Ok(files)
+}
+
 /// Makefile depfile syntax: `out1 out2: dep1 dep2` (spaces in names escaped).
 pub(crate) fn depfile_line(outputs: &[PathBuf], deps: &[PathBuf]) -> String {
     let esc = |p: &PathBuf| p.display().to_string().replace(' ', "\\ ");
@@ -784,17 +796,10 @@ fn run_convert(args: ConvertArgs) -> Result<i32, ConvertError> {
         return crate::batch::run(&args, &settings);
     }
     let read_opts = read_options(&args.input, &settings);
-    let deps = readers::dependencies(&args.input.input, &read_opts)?;
+    let deps = input_files(&args.input.input, &read_opts, &settings)?;
     if args.deps {
         println!("{}", depfile_line(&args.outputs, &deps));
         return Ok(exit_code::OK);
-    }
-    let mut deps = deps;
-    if settings.init == "network" {
-        if let Some(m) = &settings.model {
-            deps.push(m.clone());
-            deps.push(m.with_extension("json"));
-        }
     }
     let kinds = check_outputs(&args.input.input, &args.outputs)?;
     if let Some(png) = &args.preview {

@@ -428,14 +428,25 @@ impl<'a> Archive<'a> {
         Ok(obj)
     }
 
-    /// Raw values (key stripped) of stored sample `stored` of a scalar or array property.
-    fn sample_bytes(&self, c: &Compound, prop: usize, i: u32) -> Result<&'a [u8], ConvertError> {
-        let h = &c.headers[prop];
-        let group = self.ogawa.group(c.children[prop], &format!("property {}", h.name))?;
-        let stored = h.stored_index(i);
-        let slot = if h.kind == PropKind::Array { 2 * stored } else { stored };
-        let word = child(&group, slot, &self.ogawa, c.children[prop], &format!("sample {i} of {}", h.name))?;
-        let data = self.ogawa.data(word, &format!("sample {i} of {}", h.name))?;
+    /// A property's stored samples, with its group read once (a property is read sample
+    /// by sample, hundreds of times for P).
+    fn samples<'c>(&self, c: &'c Compound, prop: usize) -> Result<Samples<'c>, ConvertError> {
+        let header = &c.headers[prop];
+        let what = format!("a sample of property {}", header.name);
+        Ok(Samples {
+            header,
+            group: self.ogawa.group(c.children[prop], &what)?,
+            at: c.children[prop],
+            what,
+        })
+    }
+
+    /// Raw values (key stripped) of sample `i`.
+    fn sample(&self, s: &Samples, i: u32) -> Result<&'a [u8], ConvertError> {
+        let stored = s.header.stored_index(i);
+        let slot = if s.header.kind == PropKind::Array { 2 * stored } else { stored };
+        let word = child(&s.group, slot, &self.ogawa, s.at, &s.what)?;
+        let data = self.ogawa.data(word, &s.what)?;
         if data.is_empty() {
             return Ok(data);
         }
@@ -446,6 +457,19 @@ impl<'a> Archive<'a> {
         }
         Ok(&data[16..])
     }
+
+    /// One sample of a property read only once.
+    fn sample_bytes(&self, c: &Compound, prop: usize, i: u32) -> Result<&'a [u8], ConvertError> {
+        self.sample(&self.samples(c, prop)?, i)
+    }
+}
+
+/// A property's header and the child words of its group.
+struct Samples<'c> {
+    header: &'c PropHeader,
+    group: Vec<u64>,
+    at: u64,
+    what: String,
 }
 
 impl Compound {
@@ -538,9 +562,10 @@ fn read_xform(a: &Archive, obj: &Object) -> Result<Xform, ConvertError> {
     if vh.pod != POD_F64 {
         return Err(bad(format!(".vals has POD type {}, expected float64", vh.pod)));
     }
+    let stored = a.samples(&x, vi)?;
     let mut samples = Vec::new();
     for s in 0..vh.samples.max(1) {
-        let vals = f64s(a.sample_bytes(&x, vi, s)?);
+        let vals = f64s(a.sample(&stored, s)?);
         let mut it = vals.iter();
         let mut m = DMat4::IDENTITY;
         for &op in &ops {
@@ -632,10 +657,11 @@ fn mesh_props(a: &Archive, mesh: &Object) -> Result<MeshProps, ConvertError> {
 /// The file's sample of a topology property; every stored sample must equal the first.
 fn constant_ints(a: &Archive, m: &MeshProps, prop: usize, mesh: &Object) -> Result<Vec<i32>, ConvertError> {
     let h = &m.geom.headers[prop];
-    let first = a.sample_bytes(&m.geom, prop, 0)?;
+    let stored = a.samples(&m.geom, prop)?;
+    let first = a.sample(&stored, 0)?;
     if h.first_changed != 0 || h.last_changed != 0 {
         for s in h.first_changed..=h.last_changed {
-            if a.sample_bytes(&m.geom, prop, s)? != first {
+            if a.sample(&stored, s)? != first {
                 return Err(ConvertError::Unsupported {
                     path: a.ogawa.path.to_path_buf(),
                     message: format!("PolyMesh {}: {} changes at sample {s} (varying topology)", mesh.path, h.name),
@@ -687,7 +713,8 @@ pub fn parse_alembic(bytes: &[u8], path: &Path, fps: Option<f64>, abc_path: Opti
     // Topology: fan-triangulate each polygon, reversed to counter-clockwise.
     let counts = constant_ints(&a, &m, m.counts, mesh)?;
     let indices = constant_ints(&a, &m, m.indices, mesh)?;
-    let first_points = a.sample_bytes(&m.geom, m.p, 0)?;
+    let points = a.samples(&m.geom, m.p)?;
+    let first_points = a.sample(&points, 0)?;
     let n = first_points.len() / 12;
     let mut triangles = Vec::new();
     let mut at = 0usize;
@@ -723,7 +750,7 @@ pub fn parse_alembic(bytes: &[u8], path: &Path, fps: Option<f64>, abc_path: Opti
     let times: Vec<f64> = (0..t_count).map(|i| a.sample_time(ph.time_sampling, i)).collect();
     let mut frames = Vec::with_capacity(t_count * n);
     for (t, &time) in times.iter().enumerate() {
-        let p = f32s(a.sample_bytes(&m.geom, m.p, t as u32)?);
+        let p = f32s(a.sample(&points, t as u32)?);
         if p.len() != 3 * n {
             return Err(ConvertError::Unsupported {
                 path: path.to_path_buf(),

@@ -106,7 +106,14 @@ fn check_references(bytes: &[u8]) -> Result<(), String> {
             },
         }
     };
-    let items = |key: &str| doc.get(key).and_then(Value::as_array).cloned().unwrap_or_default();
+    // Borrowed views: an absent or mistyped field reads as empty (the crate reports those).
+    fn arr<'a>(v: &'a Value, key: &str) -> &'a [Value] {
+        v.get(key).and_then(Value::as_array).map_or(&[], |a| a.as_slice())
+    }
+    fn values(v: &Value) -> Vec<&Value> {
+        v.as_object().map_or_else(Vec::new, |o| o.values().collect())
+    }
+    let items = |key: &str| arr(&doc, key);
     // Enumerations the crate's validation unwraps once parsed.
     let one_of = |v: Option<&Value>, allowed: &[&str], what: &str| -> Result<(), String> {
         match v {
@@ -156,9 +163,9 @@ fn check_references(bytes: &[u8]) -> Result<(), String> {
         check(v.get("buffer"), "buffers", "bufferView.buffer")?;
     }
     for m in items("meshes") {
-        for p in m.get("primitives").and_then(Value::as_array).cloned().unwrap_or_default() {
-            for (_, a) in p.get("attributes").and_then(Value::as_object).cloned().unwrap_or_default() {
-                check(Some(&a), "accessors", "primitive attribute")?;
+        for p in arr(m, "primitives") {
+            for a in p.get("attributes").map(values).unwrap_or_default() {
+                check(Some(a), "accessors", "primitive attribute")?;
             }
             check(p.get("indices"), "accessors", "primitive.indices")?;
             if let Some(m) = p.get("mode") {
@@ -166,9 +173,9 @@ fn check_references(bytes: &[u8]) -> Result<(), String> {
                     return Err(format!("primitive.mode = {m} is not a glTF primitive mode"));
                 }
             }
-            for t in p.get("targets").and_then(Value::as_array).cloned().unwrap_or_default() {
-                for (_, a) in t.as_object().cloned().unwrap_or_default() {
-                    check(Some(&a), "accessors", "morph target attribute")?;
+            for t in arr(p, "targets") {
+                for a in values(t) {
+                    check(Some(a), "accessors", "morph target attribute")?;
                 }
             }
         }
@@ -176,29 +183,29 @@ fn check_references(bytes: &[u8]) -> Result<(), String> {
     for n in items("nodes") {
         check(n.get("mesh"), "meshes", "node.mesh")?;
         check(n.get("skin"), "skins", "node.skin")?;
-        for c in n.get("children").and_then(Value::as_array).cloned().unwrap_or_default() {
-            check(Some(&c), "nodes", "node.children")?;
+        for c in arr(n, "children") {
+            check(Some(c), "nodes", "node.children")?;
         }
     }
     for s in items("skins") {
         check(s.get("inverseBindMatrices"), "accessors", "skin.inverseBindMatrices")?;
-        for j in s.get("joints").and_then(Value::as_array).cloned().unwrap_or_default() {
-            check(Some(&j), "nodes", "skin.joints")?;
+        for j in arr(s, "joints") {
+            check(Some(j), "nodes", "skin.joints")?;
         }
     }
     for s in items("scenes") {
-        for n in s.get("nodes").and_then(Value::as_array).cloned().unwrap_or_default() {
-            check(Some(&n), "nodes", "scene.nodes")?;
+        for n in arr(s, "nodes") {
+            check(Some(n), "nodes", "scene.nodes")?;
         }
     }
     for a in items("animations") {
-        let samplers = a.get("samplers").and_then(Value::as_array).cloned().unwrap_or_default();
-        for s in &samplers {
+        let samplers = arr(a, "samplers");
+        for s in samplers {
             check(s.get("input"), "accessors", "sampler.input")?;
             check(s.get("output"), "accessors", "sampler.output")?;
             one_of(s.get("interpolation"), &["LINEAR", "STEP", "CUBICSPLINE"], "sampler.interpolation")?;
         }
-        for c in a.get("channels").and_then(Value::as_array).cloned().unwrap_or_default() {
+        for c in arr(a, "channels") {
             if let Some(i) = c.get("sampler") {
                 if i.as_u64().is_none_or(|i| i as usize >= samplers.len()) {
                     return Err(format!("channel.sampler = {i} is not one of {} samplers", samplers.len()));

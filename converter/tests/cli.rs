@@ -155,25 +155,30 @@ fn a_folder_with_a_cache_is_that_cache_with_its_meta_fps() {
 fn trains_a_network_and_converts_with_it() {
     let d = tmp("network");
     let model = d.join("m.safetensors");
-    let o = rigmo()
-        .args([
-            "train",
-            "--config",
-            "tiny",
-            "--steps",
-            "3",
-            "--batch",
-            "2",
-            "--validation",
-            "2",
-            "--checkpoint-every",
-            "2",
-            "-q",
-            "--out",
-        ])
-        .arg(&model)
-        .output()
-        .unwrap();
+    // A tiny training run to `steps` in total, plus `extra` flags.
+    let train = |steps: &str, extra: &[&str]| {
+        rigmo()
+            .args([
+                "train",
+                "--config",
+                "tiny",
+                "--steps",
+                steps,
+                "--batch",
+                "2",
+                "--validation",
+                "2",
+                "--checkpoint-every",
+                "2",
+                "-q",
+            ])
+            .args(extra)
+            .arg("--out")
+            .arg(&model)
+            .output()
+            .unwrap()
+    };
+    let o = train("3", &[]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     for f in ["m.safetensors", "m.json", "m.log.jsonl"] {
         assert!(d.join(f).is_file(), "{f} missing");
@@ -182,26 +187,7 @@ fn trains_a_network_and_converts_with_it() {
     assert_eq!(log.lines().count(), 3);
     assert!(log.lines().last().unwrap().contains("val_mse"));
     // --resume continues from the saved weights and the log's last step up to --steps.
-    let o = rigmo()
-        .args([
-            "train",
-            "--config",
-            "tiny",
-            "--steps",
-            "5",
-            "--batch",
-            "2",
-            "--validation",
-            "2",
-            "--checkpoint-every",
-            "2",
-            "-q",
-            "--resume",
-            "--out",
-        ])
-        .arg(&model)
-        .output()
-        .unwrap();
+    let o = train("5", &["--resume"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let log = std::fs::read_to_string(d.join("m.log.jsonl")).unwrap();
     let steps: Vec<u64> = log

@@ -2,7 +2,7 @@
 //! have no backward pass, so these are composed from plain tensor ops.
 
 use super::Config;
-use candle_core::{DType, Module, Result, Tensor, D};
+use candle_core::{Module, Result, Tensor, D};
 use candle_nn::{linear, Linear, VarBuilder};
 
 /// Layer norm over the last dimension, composed so gradients flow.
@@ -144,7 +144,7 @@ impl NeighborBlock {
     }
 
     /// x [B, N, H]; neighbours: flat row indices [B·N·J] into x viewed as [B·N, H]
-    /// (see `flat_neighbors`). Returns [B, N, H].
+    /// (built by `data::batch`). Returns [B, N, H].
     pub fn forward(&self, x: &Tensor, neighbors: &Tensor, slots: usize) -> Result<Tensor> {
         let (b, n, h) = x.dims3()?;
         let d = h / self.heads;
@@ -169,23 +169,6 @@ impl NeighborBlock {
         let x = (x + self.o.forward(&out)?.reshape((b, n, h))?)?;
         &x + self.mlp.forward(&self.norm_mlp.forward(&x)?)?
     }
-}
-
-/// Neighbour table [B, N, J] (u32, per-batch point indices) → flat row indices into
-/// [B·N, H] for `NeighborBlock::forward`, repeated for `groups` stacked copies of each
-/// batch element (frames of the motion branch).
-pub fn flat_neighbors(neighbors: &Tensor, groups: usize) -> Result<Tensor> {
-    let (b, n, j) = neighbors.dims3()?;
-    let base = neighbors.to_dtype(DType::I64)?;
-    let mut parts = Vec::with_capacity(b * groups);
-    for bi in 0..b {
-        let row = base.get(bi)?;
-        for g in 0..groups {
-            let offset = ((bi * groups + g) * n) as f64;
-            parts.push((row.to_dtype(DType::F64)? + offset)?.to_dtype(DType::I64)?);
-        }
-    }
-    Tensor::stack(&parts, 0)?.reshape(b * groups * n * j)?.to_dtype(DType::U32)
 }
 
 /// Sinusoidal-free learned frame embedding table [frames, H].

@@ -58,7 +58,7 @@ impl MotionBranch {
     }
 
     /// frames [B, T, N, 3]; neighbors: flat indices for T-1 stacked frames
-    /// (`flat_neighbors(.., T-1)`); anchors: flat indices [B·(T-1)·K] into [B·(T-1)·N];
+    /// (`Batch::neighbors_motion`); anchors: flat indices [B·(T-1)·K] into [B·(T-1)·N];
     /// bone_tokens [B, K, H] from the rigging branch.
     pub fn forward(&self, frames: &Tensor, neighbors: &Tensor, slots: usize, anchors: &Tensor, bone_tokens: &Tensor) -> Result<Posterior> {
         let (b, t, n, _) = frames.dims4()?;

@@ -32,8 +32,6 @@ impl PositionEncoding {
 }
 
 pub struct RigOutput {
-    /// [B, N, H] point features of the canonical frame.
-    pub features: Tensor,
     /// [B, K, H] bone tokens after cross-attention.
     pub tokens: Tensor,
     /// [B, K, 3] Gaussian centres, [B, K, 3] scales (standard deviations), [B, K, 4] (w, x, y, z).
@@ -67,7 +65,7 @@ impl RigBranch {
         })
     }
 
-    /// rest [B, N, 3]; neighbors: flat indices (`flat_neighbors(.., 1)`); anchors: flat
+    /// rest [B, N, 3]; neighbors: flat indices (`Batch::neighbors_rig`); anchors: flat
     /// indices [B·K] into [B·N]; anchor_xyz [B, K, 3].
     pub fn forward(&self, rest: &Tensor, neighbors: &Tensor, slots: usize, anchors: &Tensor, anchor_xyz: &Tensor) -> Result<RigOutput> {
         let (b, n, _) = rest.dims3()?;
@@ -89,7 +87,6 @@ impl RigBranch {
         let scales = (raw.narrow(D::Minus1, 3, 3)?.exp()? * 0.08)?.clamp(1e-3, 2.0)?;
         let quats = quat_from_raw(&raw.narrow(D::Minus1, 6, 4)?)?;
         Ok(RigOutput {
-            features: x,
             tokens,
             centers,
             scales,
