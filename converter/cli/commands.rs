@@ -1,11 +1,13 @@
 use clap::{Args, Parser, Subcommand, ValueEnum};
+use glam::DVec3;
+use rigmo::Rig;
 use rigmo::{Progress, SolverConfig};
 use rigmo_converter::readers::{self, ReadOptions};
 use rigmo_converter::writers::{
     self, cache,
     gltf::{GltfOptions, WeightEncoding},
 };
-use rigmo_converter::{convert, exit_code, report, AnimatedMesh, ConvertError, ConvertOptions, Converted, Settings};
+use rigmo_converter::{convert, exit_code, report, AnimatedMesh, ConvertError, ConvertOptions, Settings};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -63,6 +65,20 @@ pub enum Command {
     /// caches given with --data) and write its weights for `convert --init network`.
     #[command(after_help = AFTER_HELP)]
     Train(crate::train::TrainArgs),
+    /// Train the Motion-DiT in a trained RigMo network's latent space (windows encoded
+    /// once by the frozen VAE, random frame masks) for `rigmo generate`.
+    #[command(name = "train-dit", after_help = AFTER_HELP)]
+    TrainDit(crate::dit::TrainDitArgs),
+    /// Generate motion for an input with the Motion-DiT: predict the frames after the
+    /// observed ones (`--observe 0 --frames 10`) or in-between keys (`--observe 0,9`), and
+    /// write a skinned asset like convert's (Gaussian bones from the RigMo network).
+    #[command(after_help = AFTER_HELP)]
+    Generate(crate::dit::GenerateArgs),
+    /// Compare Motion-DiT weights with baselines: Chamfer L1/L2 on 1→1, 1→(T−1),
+    /// continuation and in-betweening, on generated train/validation windows and on the
+    /// sequences given. Prints markdown tables; writes nothing.
+    #[command(name = "eval-dit", after_help = AFTER_HELP)]
+    EvalDit(crate::dit::EvalDitArgs),
 }
 
 #[derive(Clone, Copy, Debug, ValueEnum, PartialEq)]
@@ -295,6 +311,18 @@ pub fn run(cli: Cli) -> Result<i32, ConvertError> {
         Command::Train(args) => {
             init_logging(args.quiet, false);
             crate::train::run(args)
+        }
+        Command::TrainDit(args) => {
+            init_logging(args.quiet, false);
+            crate::dit::run_train(args)
+        }
+        Command::Generate(args) => {
+            init_logging(args.quiet, false);
+            crate::dit::run_generate(args)
+        }
+        Command::EvalDit(args) => {
+            init_logging(false, false);
+            crate::dit::run_eval(args)
         }
         Command::Config(args) => {
             print!("{}", args.settings.resolve(args.fps)?.to_toml());
@@ -640,7 +668,7 @@ pub(crate) fn convert_asset(
     };
     let mut written = Vec::new();
     for (path, kind) in outputs.iter().zip(kinds) {
-        let bytes = write_output(path, *kind, &mesh, &converted, &gltf_opts)?;
+        let bytes = write_output(path, *kind, &mesh, &converted.rest, &converted.rig, &gltf_opts)?;
         let format = match kind {
             OutputKind::ObjFolder => "obj-folder".to_string(),
             _ => path
@@ -834,17 +862,24 @@ fn run_convert(args: ConvertArgs) -> Result<i32, ConvertError> {
     Ok(exit_code::OK)
 }
 
-fn write_output(path: &Path, kind: OutputKind, mesh: &AnimatedMesh, c: &Converted, opts: &GltfOptions) -> Result<usize, ConvertError> {
+pub(crate) fn write_output(
+    path: &Path,
+    kind: OutputKind,
+    mesh: &AnimatedMesh,
+    rest: &[DVec3],
+    rig: &Rig,
+    opts: &GltfOptions,
+) -> Result<usize, ConvertError> {
     match kind {
         OutputKind::Glb => {
-            let bytes = writers::gltf::write_glb(mesh, &c.rest, &c.rig, opts);
+            let bytes = writers::gltf::write_glb(mesh, rest, rig, opts);
             writers::write_atomic(path, &bytes)?;
             Ok(bytes.len())
         }
         OutputKind::Gltf => {
             let bin_path = path.with_extension("bin");
             let bin_name = bin_path.file_name().unwrap().to_string_lossy().to_string();
-            let (json, bin) = writers::gltf::write_gltf_separate(mesh, &c.rest, &c.rig, opts, &bin_name);
+            let (json, bin) = writers::gltf::write_gltf_separate(mesh, rest, rig, opts, &bin_name);
             writers::write_atomic(&bin_path, &bin)?;
             writers::write_atomic(path, &json)?;
             Ok(json.len() + bin.len())
@@ -852,8 +887,8 @@ fn write_output(path: &Path, kind: OutputKind, mesh: &AnimatedMesh, c: &Converte
         OutputKind::Usd => {
             let scene = writers::usd::build(
                 mesh,
-                &c.rest,
-                &c.rig,
+                rest,
+                rig,
                 &writers::usd::UsdOptions {
                     weights: opts.weights,
                     generator: opts.generator.clone(),
@@ -862,10 +897,10 @@ fn write_output(path: &Path, kind: OutputKind, mesh: &AnimatedMesh, c: &Converte
             Ok(writers::usd::write_usd(path, &scene)? as usize)
         }
         OutputKind::Pc2 => {
-            let bytes = cache::pc2_bytes(mesh.vertices, cache::reconstruct(&c.rest, &c.rig));
+            let bytes = cache::pc2_bytes(mesh.vertices, cache::reconstruct(rest, rig));
             writers::write_atomic(path, &bytes)?;
             Ok(bytes.len())
         }
-        OutputKind::ObjFolder => write_obj_folder(path, &cache::reconstruct(&c.rest, &c.rig), mesh.vertices, &mesh.triangles),
+        OutputKind::ObjFolder => write_obj_folder(path, &cache::reconstruct(rest, rig), mesh.vertices, &mesh.triangles),
     }
 }

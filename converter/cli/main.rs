@@ -2,6 +2,7 @@
 
 mod batch;
 mod commands;
+mod dit;
 mod train;
 
 use clap::Parser;

@@ -18,6 +18,10 @@ pub struct TrainArgs {
     /// Network size: cpu, tiny or paper.
     #[arg(long, default_value = "cpu")]
     pub config: String,
+    /// Window length T in frames, instead of the config's (the motion branch's frame
+    /// embedding has T-1 rows; tools/extend_window.py lengthens saved weights to resume).
+    #[arg(long, value_name = "T")]
+    pub frames: Option<usize>,
     /// Caches to train on besides the generated figures (any input rigmo reads, or
     /// folders of them); windows of the config's frame count at random starts.
     #[arg(long, value_name = "DIR")]
@@ -79,7 +83,13 @@ fn read_caches(dirs: &[PathBuf], frames: usize) -> Result<Vec<AnimatedMesh>, Con
 }
 
 pub fn run(args: TrainArgs) -> Result<i32, ConvertError> {
-    let cfg = Config::by_name(&args.config).ok_or_else(|| bad("config", format!("'{}': use cpu, tiny or paper", args.config)))?;
+    let mut cfg = Config::by_name(&args.config).ok_or_else(|| bad("config", format!("'{}': use cpu, tiny or paper", args.config)))?;
+    if let Some(t) = args.frames {
+        if t < 2 {
+            return Err(bad("frames", format!("{t}: a window needs at least 2 frames")));
+        }
+        cfg.frames = t;
+    }
     if args.steps == 0 || args.batch == 0 {
         return Err(bad("steps", "steps and batch must be at least 1".into()));
     }

@@ -2,6 +2,7 @@
 //! per-bone SE(3) tracks, LBS) and the per-sequence solver that finds such a rig for one
 //! vertex cache. This crate never reads or writes asset formats; the converter does.
 
+pub mod dit;
 pub mod error;
 pub mod gaussian;
 pub mod geodesic;

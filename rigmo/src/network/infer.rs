@@ -2,13 +2,13 @@
 //! coordinates, and the full-resolution skinning weights they give (the same Gaussian
 //! weights, top-4 and renormalisation code the solver uses).
 
-use super::data::{batch, prepare_window};
+use super::data::{batch, prepare_window, Normalization};
 use super::train::new_model;
 use super::{Config, RigMoVae};
 use crate::gaussian::{gaussian_weights, GaussianBone};
 use crate::skinning::{resize_influences, Influences};
 use crate::RigError;
-use candle_core::Device;
+use candle_core::{Device, Tensor};
 use glam::{DQuat, DVec3};
 use std::path::Path;
 
@@ -54,9 +54,15 @@ pub fn predict_bones(model: &RigMoVae, frames: &[[f32; 3]], n: usize) -> Result<
     let (w, norm, _) = prepare_window(&window, n, cfg);
     let b = batch(std::slice::from_ref(&w), cfg.neighbors, &Device::Cpu).map_err(candle_err)?;
     let out = model.forward(&b, None, true).map_err(candle_err)?;
-    let c: Vec<f32> = out.centers.flatten_all().and_then(|t| t.to_vec1()).map_err(candle_err)?;
-    let s: Vec<f32> = out.scales.flatten_all().and_then(|t| t.to_vec1()).map_err(candle_err)?;
-    let q: Vec<f32> = out.quats.flatten_all().and_then(|t| t.to_vec1()).map_err(candle_err)?;
+    bones_to_world(&out.centers, &out.scales, &out.quats, &norm).map_err(candle_err)
+}
+
+/// Gaussian bones [1, K, 3], [1, K, 3], [1, K, 4] (w first) in normalised window
+/// coordinates → bones in the sequence's own units.
+pub fn bones_to_world(centers: &Tensor, scales: &Tensor, quats: &Tensor, norm: &Normalization) -> candle_core::Result<Vec<GaussianBone>> {
+    let c: Vec<f32> = centers.flatten_all()?.to_vec1()?;
+    let s: Vec<f32> = scales.flatten_all()?.to_vec1()?;
+    let q: Vec<f32> = quats.flatten_all()?.to_vec1()?;
     let inv = 1.0 / norm.scale;
     Ok((0..c.len() / 3)
         .map(|k| GaussianBone {

@@ -64,24 +64,36 @@ pub struct Attention {
 
 impl Attention {
     pub fn new(cfg: &Config, vb: VarBuilder) -> Result<Self> {
-        let h = cfg.hidden;
+        Attention::with_dims(cfg.hidden, cfg.heads, vb)
+    }
+
+    pub fn with_dims(h: usize, heads: usize, vb: VarBuilder) -> Result<Self> {
         Ok(Attention {
             q: linear(h, h, vb.pp("q"))?,
             k: linear(h, h, vb.pp("k"))?,
             v: linear(h, h, vb.pp("v"))?,
             o: linear(h, h, vb.pp("o"))?,
-            heads: cfg.heads,
+            heads,
         })
     }
 
     /// [B, Lq, H] × [B, Lk, H] → [B, Lq, H]
     pub fn forward(&self, queries: &Tensor, keys: &Tensor) -> Result<Tensor> {
+        self.forward_biased(queries, keys, None)
+    }
+
+    /// As `forward`, with an additive score bias [B, 1, Lq or 1, Lk] (a large negative
+    /// value hides a key).
+    pub fn forward_biased(&self, queries: &Tensor, keys: &Tensor, bias: Option<&Tensor>) -> Result<Tensor> {
         let (b, lq, h) = queries.dims3()?;
         let d = h / self.heads;
         let q = split_heads(&self.q.forward(queries)?, self.heads)?;
         let k = split_heads(&self.k.forward(keys)?, self.heads)?;
         let v = split_heads(&self.v.forward(keys)?, self.heads)?;
-        let scores = (q.matmul(&k.t()?)? / (d as f64).sqrt())?;
+        let mut scores = (q.matmul(&k.t()?)? / (d as f64).sqrt())?;
+        if let Some(bias) = bias {
+            scores = scores.broadcast_add(bias)?;
+        }
         let p = candle_nn::ops::softmax(&scores, D::Minus1)?;
         let out = p.matmul(&v)?.transpose(1, 2)?.reshape((b, lq, h))?;
         self.o.forward(&out)
@@ -99,12 +111,16 @@ pub struct CrossBlock {
 
 impl CrossBlock {
     pub fn new(cfg: &Config, vb: VarBuilder) -> Result<Self> {
+        CrossBlock::with_dims(cfg.hidden, cfg.heads, vb)
+    }
+
+    pub fn with_dims(h: usize, heads: usize, vb: VarBuilder) -> Result<Self> {
         Ok(CrossBlock {
-            norm_q: LayerNorm::new(cfg.hidden, vb.pp("norm_q"))?,
-            norm_kv: LayerNorm::new(cfg.hidden, vb.pp("norm_kv"))?,
-            attn: Attention::new(cfg, vb.pp("attn"))?,
-            norm_mlp: LayerNorm::new(cfg.hidden, vb.pp("norm_mlp"))?,
-            mlp: Mlp::new(cfg.hidden, cfg.hidden, vb.pp("mlp"))?,
+            norm_q: LayerNorm::new(h, vb.pp("norm_q"))?,
+            norm_kv: LayerNorm::new(h, vb.pp("norm_kv"))?,
+            attn: Attention::with_dims(h, heads, vb.pp("attn"))?,
+            norm_mlp: LayerNorm::new(h, vb.pp("norm_mlp"))?,
+            mlp: Mlp::new(h, h, vb.pp("mlp"))?,
         })
     }
 

@@ -65,7 +65,7 @@ pub fn learning_rate(cfg: &TrainConfig, step: usize) -> f64 {
 
 /// Overwrites every variable with seeded values, so the same seed gives the same network
 /// on any machine. Constant-initialised variables (norm scales, zero-initialised heads)
-/// keep their values; biases start at zero; the frame embedding has σ = 0.02; every other
+/// keep their values; biases start at zero; embedding tables have σ = 0.02; every other
 /// matrix [out, in] is uniform with σ = 1/√in.
 pub fn seed_variables(varmap: &VarMap, seed: u64) -> Result<()> {
     let mut rng = Rng::new(seed);
@@ -82,7 +82,7 @@ pub fn seed_variables(varmap: &VarMap, seed: u64) -> Result<()> {
         let fresh: Vec<f32> = if name.ends_with("bias") {
             vec![0.0; values.len()]
         } else {
-            let std = if name.contains("frame_embedding") {
+            let std = if name.ends_with("embedding") {
                 0.02
             } else {
                 1.0 / (*t.dims().last().unwrap_or(&1) as f64).sqrt()

@@ -4,8 +4,8 @@
 
 use super::data::{Batch, Rng};
 use super::decoder::Decoder;
-use super::motion_branch::MotionBranch;
-use super::rig_branch::RigBranch;
+use super::motion_branch::{MotionBranch, Posterior};
+use super::rig_branch::{RigBranch, RigOutput};
 use super::skinning_layer::{gaussian_weights, skin_points_lbs, top_k_weights};
 use super::Config;
 use candle_core::{Result, Tensor};
@@ -27,6 +27,14 @@ pub struct VaeOutput {
     pub recon: Tensor,
     /// Mean KL of the local and root posteriors (summed).
     pub kl: Tensor,
+}
+
+/// What the encoder gives: the rest frame [B, N, 3], the rigging branch's bone tokens and
+/// Gaussians, and the motion posteriors.
+pub struct Encoded {
+    pub rest: Tensor,
+    pub rig: RigOutput,
+    pub post: Posterior,
 }
 
 pub struct RigMoVae {
@@ -51,10 +59,8 @@ impl RigMoVae {
         })
     }
 
-    /// `noise`: draw z from the posterior with this generator (training) instead of
-    /// taking the mean. `top4`: keep four weights per point in the loop (the last part of
-    /// training).
-    pub fn forward(&self, batch: &Batch, mut noise: Option<&mut Rng>, top4: bool) -> Result<VaeOutput> {
+    /// The rigging branch and the motion posteriors of a batch, without sampling.
+    pub fn encode(&self, batch: &Batch) -> Result<Encoded> {
         let rest = batch.frames.narrow(1, 0, 1)?.squeeze(1)?;
         let rig = self
             .rig
@@ -66,6 +72,20 @@ impl RigMoVae {
             &batch.anchors_motion,
             &rig.tokens,
         )?;
+        Ok(Encoded { rest, rig, post })
+    }
+
+    /// Decodes motion latents z_local [B, K, L, z] and z_root [B, L, zr] to
+    /// ([B, L, K, 4], [B, L, K, 3], [B, L, 4], [B, L, 3]).
+    pub fn decode_motion(&self, z_local: &Tensor, z_root: &Tensor) -> Result<(Tensor, Tensor, Tensor, Tensor)> {
+        self.decoder.forward(z_local, z_root)
+    }
+
+    /// `noise`: draw z from the posterior with this generator (training) instead of
+    /// taking the mean. `top4`: keep four weights per point in the loop (the last part of
+    /// training).
+    pub fn forward(&self, batch: &Batch, mut noise: Option<&mut Rng>, top4: bool) -> Result<VaeOutput> {
+        let Encoded { rest, rig, post } = self.encode(batch)?;
         let mut draw = |mu: &Tensor, logvar: &Tensor| -> Result<Tensor> {
             match noise.as_deref_mut() {
                 Some(rng) => {

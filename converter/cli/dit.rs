@@ -1,0 +1,689 @@
+//! `rigmo train-dit`, `rigmo generate` and `rigmo eval-dit`: the Motion-DiT from the
+//! command line. Training and evaluation data are windows encoded once by the frozen
+//! RigMo-VAE; generation reads any input the converter reads and writes the same skinned
+//! glTF/USD outputs as `convert`.
+
+use crate::commands::{check_outputs, load_network, progress_bar, write_output, InputArgs};
+use clap::Args;
+use glam::DVec3;
+use rigmo::dit::generate::{generate_latents, prepare, world_tracks, Prepared};
+use rigmo::dit::latents::{encode_windows, latent_scales, stack, LatentWindow};
+use rigmo::dit::train::{losses, mask_tensor, new_dit, scale_latents, DitTrainConfig, DitTrainer};
+use rigmo::dit::{DitConfig, MotionDit, MotionLatents, Variant};
+use rigmo::math::Rigid;
+use rigmo::metrics::{chamfer_frame, chamfer_normalisation};
+use rigmo::network::data::{generate_sequence, prepare_window, Rng, Window};
+use rigmo::network::infer::influences_from_bones;
+use rigmo::network::RigMoVae;
+use rigmo::Rig;
+use rigmo_converter::readers::{self, ReadOptions};
+use rigmo_converter::writers::gltf::GltfOptions;
+use rigmo_converter::writers::{self, cache};
+use rigmo_converter::{exit_code, AnimatedMesh, ConvertError};
+use std::io::Write;
+use std::path::{Path, PathBuf};
+use std::time::Instant;
+
+const DEFAULT_VAE: &str = "models/rigmo-cpu.safetensors";
+const DEFAULT_DIT: &str = "models/rigmo-dit-cpu.safetensors";
+
+fn bad(name: &'static str, reason: String) -> ConvertError {
+    ConvertError::Rig {
+        path: PathBuf::from("command line"),
+        source: rigmo::RigError::InvalidOption { name, reason },
+    }
+}
+
+fn candle(what: &'static str) -> impl Fn(candle_core::Error) -> ConvertError {
+    move |e| bad(what, e.to_string())
+}
+
+/// Loads DiT weights and the config stored beside them (`DIT.json`), for `vae`.
+pub(crate) fn load_dit(path: &Path, vae: &RigMoVae) -> Result<MotionDit, ConvertError> {
+    let cfg_path = path.with_extension("json");
+    let text = std::fs::read(&cfg_path).map_err(|e| ConvertError::io(&cfg_path, e))?;
+    let cfg: DitConfig = serde_json::from_slice(&text).map_err(|e| ConvertError::Parse {
+        path: cfg_path.clone(),
+        line: e.line(),
+        message: e.to_string(),
+    })?;
+    let (dit, mut varmap) = new_dit(&cfg, vae, 0, &candle_core::Device::Cpu).map_err(candle("dit"))?;
+    varmap.load(path).map_err(|e| {
+        bad(
+            "dit",
+            format!(
+                "{}: {e} (weights for another configuration, or a DiT trained on another VAE?)",
+                path.display()
+            ),
+        )
+    })?;
+    Ok(dit)
+}
+
+/// Generated windows of the VAE's size; the same seed gives the same windows.
+fn generated_windows(vae: &RigMoVae, count: usize, seed: u64) -> Vec<Window> {
+    let cfg = &vae.cfg;
+    let mut rng = Rng::new(seed);
+    (0..count)
+        .map(|_| prepare_window(&generate_sequence(&mut rng, cfg.points, cfg.frames), cfg.points, cfg).0)
+        .collect()
+}
+
+// ---------------------------------------------------------------------------------------
+// train-dit
+
+#[derive(Args, Debug)]
+pub struct TrainDitArgs {
+    /// DiT size: cpu, tiny or paper.
+    #[arg(long, default_value = "cpu")]
+    pub config: String,
+    /// Conditioning: full, latent-rig (rig tokens only) or no-frame-condition.
+    #[arg(long, default_value = "full")]
+    pub variant: String,
+    /// The frozen RigMo-VAE whose latent space the DiT works in (its .json beside it).
+    #[arg(long, value_name = "MODEL.safetensors", default_value = DEFAULT_VAE)]
+    pub vae: PathBuf,
+    /// Caches to take training windows from besides the generated figures (inputs with
+    /// at least the VAE's point count of vertices and window of frames).
+    #[arg(long, value_name = "DIR")]
+    pub data: Vec<PathBuf>,
+    /// Output weights; DIT.json (config) and DIT.log.jsonl (losses) go beside it.
+    #[arg(long, value_name = "DIT.safetensors")]
+    pub out: PathBuf,
+    #[arg(long, default_value_t = 2000)]
+    pub steps: usize,
+    #[arg(long, default_value_t = 16)]
+    pub batch: usize,
+    #[arg(long, default_value_t = 1e-4)]
+    pub lr: f64,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    /// Generated training windows (encoded once by the VAE).
+    #[arg(long, default_value_t = 2048)]
+    pub windows: usize,
+    /// Generated validation windows (another seed, never trained on).
+    #[arg(long, default_value_t = 64)]
+    pub validation: usize,
+    #[arg(long, default_value_t = 250)]
+    pub checkpoint_every: usize,
+    /// Continue a run from the weights at --out and the last step in its log.
+    #[arg(long)]
+    pub resume: bool,
+    #[arg(short, long)]
+    pub quiet: bool,
+}
+
+/// The seed validation windows are drawn with, far from any training seed.
+const VALIDATION_SEED: u64 = 0x7a11_da7e;
+
+fn read_cache_windows(dirs: &[PathBuf], vae: &RigMoVae, rng: &mut Rng, per_cache: usize) -> Result<Vec<Window>, ConvertError> {
+    let cfg = &vae.cfg;
+    let mut out = Vec::new();
+    for dir in dirs {
+        let assets = if dir.is_dir() && crate::commands::is_batch(dir) {
+            readers::discover_assets(dir, None)?.into_iter().map(|a| a.input).collect()
+        } else {
+            vec![dir.clone()]
+        };
+        for input in assets {
+            let mesh = readers::read_input(&input, &ReadOptions::default())?;
+            if mesh.vertices < cfg.points || mesh.frame_count() < cfg.frames {
+                tracing::warn!(
+                    "{}: {} vertices, {} frames; needs {} and {}, skipped",
+                    input.display(),
+                    mesh.vertices,
+                    mesh.frame_count(),
+                    cfg.points,
+                    cfg.frames
+                );
+                continue;
+            }
+            for _ in 0..per_cache {
+                let start = (rng.uniform() * (mesh.frame_count() - cfg.frames + 1) as f64) as usize;
+                let n = mesh.vertices;
+                out.push(prepare_window(&mesh.frames[start * n..(start + cfg.frames) * n], n, cfg).0);
+            }
+        }
+    }
+    Ok(out)
+}
+
+/// Loss on fixed validation windows, with masks, steps and noise drawn from a fixed seed.
+fn validation_loss(tr: &DitTrainer, vae: &RigMoVae, data: &[LatentWindow]) -> candle_core::Result<f64> {
+    let mut rng = Rng::new(17);
+    let mut total = 0.0;
+    for chunk in data.chunks(16) {
+        let refs: Vec<&LatentWindow> = chunk.iter().collect();
+        let (cond, lat, frames) = stack(&refs)?;
+        let x0 = scale_latents(&lat, &tr.model.cfg)?;
+        let l = x0.root.dim(1)?;
+        let masks: Vec<Vec<bool>> = (0..chunk.len()).map(|_| rigmo::dit::train::sample_mask(&mut rng, l)).collect();
+        let mask = mask_tensor(&masks, x0.local.device())?;
+        let ts: Vec<usize> = (0..chunk.len())
+            .map(|_| (rng.uniform() * tr.schedule.len() as f64) as usize % tr.schedule.len())
+            .collect();
+        let noise = MotionLatents {
+            local: rng.normal_like(&x0.local)?,
+            root: rng.normal_like(&x0.root)?,
+        };
+        let out = losses(
+            &tr.model,
+            vae,
+            &tr.schedule,
+            &cond,
+            &x0,
+            &frames,
+            &noise,
+            &ts,
+            &mask,
+            tr.cfg.loss_weights,
+        )?;
+        total += out.total.to_scalar::<f32>()? as f64 * chunk.len() as f64;
+    }
+    Ok(total / data.len().max(1) as f64)
+}
+
+pub fn run_train(args: TrainDitArgs) -> Result<i32, ConvertError> {
+    let mut cfg = DitConfig::by_name(&args.config).ok_or_else(|| bad("config", format!("'{}': use cpu, tiny or paper", args.config)))?;
+    cfg.variant = Variant::by_name(&args.variant)
+        .ok_or_else(|| bad("variant", format!("'{}': use full, latent-rig or no-frame-condition", args.variant)))?;
+    if args.steps == 0 || args.batch == 0 || args.windows == 0 {
+        return Err(bad("steps", "steps, batch and windows must be at least 1".into()));
+    }
+    let vae = load_network(&args.vae)?;
+    let dev = candle_core::Device::Cpu;
+    let started = Instant::now();
+    let mut windows = generated_windows(&vae, args.windows, args.seed);
+    let mut rng = Rng::new(args.seed ^ 0xcace);
+    windows.extend(read_cache_windows(&args.data, &vae, &mut rng, 16)?);
+    let data = encode_windows(&vae, &windows, 16, &dev).map_err(candle("encode"))?;
+    let validation =
+        encode_windows(&vae, &generated_windows(&vae, args.validation, VALIDATION_SEED), 16, &dev).map_err(candle("encode"))?;
+    let (ls, rs) = latent_scales(&data).map_err(candle("encode"))?;
+    cfg.latent_scale_local = ls;
+    cfg.latent_scale_root = rs;
+    tracing::info!(
+        "encoded {} training and {} validation windows in {:.1} s (latent RMS local {ls:.4}, root {rs:.4})",
+        data.len(),
+        validation.len(),
+        started.elapsed().as_secs_f64()
+    );
+    let tcfg = DitTrainConfig {
+        steps: args.steps,
+        batch: args.batch,
+        lr: args.lr,
+        warmup: (args.steps / 40).max(1),
+        seed: args.seed,
+        ..DitTrainConfig::default()
+    };
+    let mut tr = DitTrainer::new(&cfg, tcfg, &vae, &dev).map_err(candle("training"))?;
+    let log_path = args.out.with_extension("log.jsonl");
+    let first_step = if args.resume {
+        let done = std::fs::read_to_string(&log_path)
+            .map_err(|e| ConvertError::io(&log_path, e))?
+            .lines()
+            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+            .filter_map(|v| v["step"].as_u64())
+            .max()
+            .unwrap_or(0) as usize;
+        tr.resume(&args.out, done)
+            .map_err(|e| bad("resume", format!("{}: {e}", args.out.display())))?;
+        done
+    } else {
+        0
+    };
+    let mut log = std::fs::OpenOptions::new()
+        .create(true)
+        .append(args.resume)
+        .write(true)
+        .truncate(!args.resume)
+        .open(&log_path)
+        .map_err(|e| ConvertError::Write {
+            path: log_path.clone(),
+            message: e.to_string(),
+        })?;
+    writers::write_atomic(&args.out.with_extension("json"), &serde_json::to_vec_pretty(&cfg).unwrap())?;
+    let save = |tr: &DitTrainer| -> Result<(), ConvertError> {
+        let tmp = args.out.with_extension("tmp.safetensors");
+        tr.save(&tmp).map_err(candle("save"))?;
+        std::fs::rename(&tmp, &args.out).map_err(|e| ConvertError::Write {
+            path: args.out.clone(),
+            message: e.to_string(),
+        })
+    };
+    let bar = progress_bar(args.quiet, args.steps as u64);
+    let mut pick = Rng::new(args.seed.wrapping_add(first_step as u64).wrapping_add(99));
+    let t0 = Instant::now();
+    for step in first_step..args.steps {
+        let refs: Vec<&LatentWindow> = (0..args.batch)
+            .map(|_| &data[(pick.uniform() * data.len() as f64) as usize % data.len()])
+            .collect();
+        let l = tr.step(&vae, &refs).map_err(candle("training"))?;
+        let rate = (step + 1 - first_step) as f64 / t0.elapsed().as_secs_f64().max(1e-9);
+        bar.set_position(step as u64 + 1);
+        bar.set_message(format!("loss {:.3e}  {rate:.2} steps/s", l.loss));
+        let mut entry = serde_json::json!({
+            "step": l.step, "loss": l.loss, "latent": l.latent, "rotation": l.rotation,
+            "translation": l.translation, "vertex": l.vertex, "lr": l.lr, "seconds": t0.elapsed().as_secs_f64()
+        });
+        if (step + 1) % args.checkpoint_every == 0 || step + 1 == args.steps {
+            let v = validation_loss(&tr, &vae, &validation).map_err(candle("validation"))?;
+            entry["val_loss"] = serde_json::json!(v);
+            save(&tr)?;
+            tracing::info!("step {}: loss {:.4e}, validation loss {v:.4e}, {rate:.2} steps/s", l.step, l.loss);
+        }
+        writeln!(log, "{entry}").map_err(|e| ConvertError::Write {
+            path: log_path.clone(),
+            message: e.to_string(),
+        })?;
+    }
+    bar.finish_and_clear();
+    println!(
+        "trained {} steps of the {} Motion-DiT ({}) in {:.0} s -> {}",
+        args.steps - first_step,
+        args.config,
+        args.variant,
+        t0.elapsed().as_secs_f64(),
+        args.out.display()
+    );
+    Ok(exit_code::OK)
+}
+
+// ---------------------------------------------------------------------------------------
+// generate
+
+#[derive(Args, Debug)]
+pub struct GenerateArgs {
+    #[command(flatten)]
+    pub input: InputArgs,
+    /// Outputs, as for convert: .glb, .gltf, .usda/.usdc/.usd/.usdz, .pc2, or a folder
+    /// ending in / for OBJ frames.
+    #[arg(short, long = "output", value_name = "OUT", required = true)]
+    pub outputs: Vec<PathBuf>,
+    /// Frames of the input that are observed (comma-separated, must include 0, the rest
+    /// pose the rig is built from). `0`: predict the frames after it; `0,9`: in-between.
+    #[arg(long, value_delimiter = ',', default_value = "0")]
+    pub observe: Vec<usize>,
+    /// Length of the output animation in frames, observed ones included (at most the
+    /// VAE's window: 10 for the shipped model).
+    #[arg(long, default_value_t = 10)]
+    pub frames: usize,
+    /// DDIM sampling steps.
+    #[arg(long, default_value_t = 20)]
+    pub steps: usize,
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long, value_name = "DIT.safetensors", default_value = DEFAULT_DIT)]
+    pub dit: PathBuf,
+    #[arg(long, value_name = "MODEL.safetensors", default_value = DEFAULT_VAE)]
+    pub vae: PathBuf,
+    /// Output frame rate (default: the input's).
+    #[arg(long)]
+    pub fps: Option<f64>,
+    #[arg(short, long)]
+    pub quiet: bool,
+}
+
+/// Checks observed frames against the window and the input; returns them sorted.
+fn check_observed(observe: &[usize], frames: usize, window: usize, input_frames: usize) -> Result<Vec<usize>, ConvertError> {
+    let mut obs = observe.to_vec();
+    obs.sort_unstable();
+    obs.dedup();
+    if frames < 2 {
+        return Err(bad("frames", format!("{frames}: generate at least 2 frames")));
+    }
+    if frames > window {
+        return Err(bad(
+            "frames",
+            format!("{frames}: the VAE's window is {window} frames; generate at most that many (frame 0 included)"),
+        ));
+    }
+    if obs.first() != Some(&0) {
+        return Err(bad("observe", "frame 0 must be observed: the rig is built from it".into()));
+    }
+    if let Some(&last) = obs.last() {
+        if last >= frames {
+            return Err(bad("observe", format!("frame {last} is outside the {frames} output frames")));
+        }
+        if last >= input_frames {
+            return Err(bad("observe", format!("frame {last}: the input has {input_frames} frames")));
+        }
+    }
+    if obs.len() >= frames {
+        return Err(bad("observe", "every frame is observed; nothing to generate".into()));
+    }
+    Ok(obs)
+}
+
+/// A rig over `frames` frames from world tracks of the whole window.
+fn rig_from_tracks(prepared: &Prepared, rest: &[DVec3], root: &[Rigid], world: &[Rigid], frames: usize) -> Rig {
+    let k = prepared.bones.len();
+    let influences = influences_from_bones(rest, &prepared.bones, 4);
+    Rig::from_world_tracks(prepared.bones.clone(), influences, root[..frames].to_vec(), &world[..frames * k])
+}
+
+pub fn run_generate(args: GenerateArgs) -> Result<i32, ConvertError> {
+    let kinds = check_outputs(&args.input.input, &args.outputs)?;
+    let read_opts = ReadOptions {
+        mesh: args.input.mesh.clone(),
+        fps: args.fps,
+        animation: args.input.animation,
+        abc_path: args.input.abc_path.clone(),
+    };
+    let mesh = readers::read_input(&args.input.input, &read_opts)?;
+    mesh.validate()?;
+    let vae = load_network(&args.vae)?;
+    let dit = load_dit(&args.dit, &vae)?;
+    let observed = check_observed(&args.observe, args.frames, vae.cfg.frames, mesh.frame_count())?;
+    let t0 = Instant::now();
+    let n = mesh.vertices;
+    let prepared = prepare(&vae, &mesh.frames, n, &observed).map_err(candle("generate"))?;
+    let latents = generate_latents(&dit, &prepared, args.steps, args.seed).map_err(candle("generate"))?;
+    let (root, world) = world_tracks(&vae, &prepared, &latents).map_err(candle("generate"))?;
+    let rest: Vec<DVec3> = mesh.rest().iter().map(rigmo_converter::driver::to_dvec).collect();
+    let rig = rig_from_tracks(&prepared, &rest, &root, &world, args.frames);
+    let seconds = t0.elapsed().as_secs_f64();
+    let out_frames: Vec<[f32; 3]> = cache::reconstruct(&rest, &rig);
+    let out_mesh = AnimatedMesh {
+        frames: out_frames,
+        triangles: mesh.triangles.clone(),
+        vertices: n,
+        fps: mesh.fps,
+        source: mesh.source.clone(),
+    };
+    let opts = GltfOptions {
+        weights: rigmo_converter::settings::Settings::default().weights,
+        generator: format!("rigmo {} generate", env!("CARGO_PKG_VERSION")),
+        quantize: false,
+    };
+    for (path, kind) in args.outputs.iter().zip(&kinds) {
+        write_output(path, *kind, &out_mesh, &rest, &rig, &opts)?;
+    }
+    let obs: Vec<String> = observed.iter().map(|o| o.to_string()).collect();
+    let mut line = format!(
+        "{}: {} frames (observed {}) with {} bones, {} DDIM steps, {seconds:.2} s",
+        mesh.source.path.display(),
+        args.frames,
+        obs.join(","),
+        rig.used_bones(),
+        args.steps
+    );
+    // When the input has the frames that were generated, say how close they came.
+    if mesh.frame_count() >= args.frames {
+        let scored: Vec<usize> = (0..args.frames).filter(|f| !observed.contains(f)).collect();
+        let (l1, l2) = chamfer_against(&mesh, &rest, &rig, &scored);
+        line.push_str(&format!("; against the input's frames: CD-L1 {:.3e}, CD-L2 {:.3e}", l1, l2));
+    }
+    println!("{line}");
+    Ok(exit_code::OK)
+}
+
+/// Mean Chamfer (L1, L2) of the rig against `mesh` over `frames`, in the unit cube of
+/// the first frame.
+fn chamfer_against(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, frames: &[usize]) -> (f64, f64) {
+    let (centre, inv) = chamfer_normalisation(rest);
+    let (mut l1, mut l2) = (0.0, 0.0);
+    for &f in frames {
+        let truth: Vec<DVec3> = mesh
+            .frame(f)
+            .iter()
+            .map(|p| (rigmo_converter::driver::to_dvec(p) - centre) * inv)
+            .collect();
+        let recon: Vec<DVec3> = rig.deform(rest, f).iter().map(|p| (*p - centre) * inv).collect();
+        let (a, b) = chamfer_frame(&truth, &recon);
+        l1 += a;
+        l2 += b;
+    }
+    let c = frames.len().max(1) as f64;
+    (l1 / c, l2 / c)
+}
+
+// ---------------------------------------------------------------------------------------
+// eval-dit
+
+#[derive(Args, Debug)]
+pub struct EvalDitArgs {
+    /// DiT weights to compare (one per variant); each row of the table is one.
+    #[arg(long, value_name = "DIT.safetensors", required = true)]
+    pub dit: Vec<PathBuf>,
+    #[arg(long, value_name = "MODEL.safetensors", default_value = DEFAULT_VAE)]
+    pub vae: PathBuf,
+    /// Sequences to evaluate besides the generated sets (windows from frame 0, 40, 80, …).
+    pub inputs: Vec<PathBuf>,
+    /// Windows per sequence at most.
+    #[arg(long, default_value_t = 4)]
+    pub windows_per_input: usize,
+    /// Generated windows: the first N of the training set (same seed as train-dit) and
+    /// N validation windows.
+    #[arg(long, default_value_t = 32)]
+    pub generated: usize,
+    /// The training seed the DiTs were trained with (for the train split).
+    #[arg(long, default_value_t = 0)]
+    pub seed: u64,
+    #[arg(long, default_value_t = 20)]
+    pub steps: usize,
+}
+
+/// (name, observed frames, scored frames) for a window of `t` frames.
+fn tasks(t: usize) -> Vec<(String, Vec<usize>, Vec<usize>)> {
+    let last = t - 1;
+    vec![
+        ("1→1".into(), vec![0], vec![1]),
+        (format!("1→{last}"), vec![0], (1..t).collect()),
+        (format!("2→{}", last - 1), vec![0, 1], (2..t).collect()),
+        (format!("in-between 0,{last}"), vec![0, last], (1..last).collect()),
+    ]
+}
+
+/// Slerp/lerp of two rigid motions at u (u > 1 extrapolates at constant velocity).
+fn blend(a: &Rigid, b: &Rigid, u: f64) -> Rigid {
+    let (qa, qb) = (a.quat(), b.quat());
+    let rel = qb * qa.inverse();
+    let (axis, angle) = rel.to_axis_angle();
+    let q = glam::DQuat::from_axis_angle(axis, angle * u) * qa;
+    Rigid::from_quat_trans(q, a.trans + (b.trans - a.trans) * u)
+}
+
+/// Baseline tracks from the observed frames' tracks only: hold the last observed pose
+/// (`linear` false) or interpolate between observed frames and extrapolate after the last
+/// two at constant velocity (`linear` true).
+fn baseline_tracks(root: &[Rigid], world: &[Rigid], k: usize, observed: &[usize], linear: bool) -> (Vec<Rigid>, Vec<Rigid>) {
+    let t = root.len();
+    let mut r = Vec::with_capacity(t);
+    let mut w = Vec::with_capacity(t * k);
+    for f in 0..t {
+        let before = *observed.iter().rev().find(|&&o| o <= f).unwrap();
+        let after = observed.iter().find(|&&o| o >= f).copied();
+        let (a, b, u) = match (linear, after) {
+            (true, Some(a)) if a != before => (before, a, (f - before) as f64 / (a - before) as f64),
+            (true, None) if observed.len() >= 2 => {
+                let p = observed[observed.len() - 2];
+                (p, before, (f - p) as f64 / (before - p) as f64)
+            }
+            _ => (before, before, 0.0),
+        };
+        r.push(blend(&root[a], &root[b], u));
+        for j in 0..k {
+            w.push(blend(&world[a * k + j], &world[b * k + j], u));
+        }
+    }
+    (r, w)
+}
+
+struct Case {
+    mesh: AnimatedMesh,
+    split: &'static str,
+}
+
+fn generated_case(w: &Window, split: &'static str) -> Case {
+    let n = w.points;
+    Case {
+        mesh: AnimatedMesh {
+            frames: w.frames.clone(),
+            triangles: Vec::new(),
+            vertices: n,
+            fps: 30.0,
+            source: rigmo_converter::ir::SourceInfo {
+                path: PathBuf::from("generated"),
+                format: "generated".into(),
+                name: None,
+                up_axis: None,
+                files: Vec::new(),
+                warnings: Vec::new(),
+            },
+        },
+        split,
+    }
+}
+
+#[derive(Default)]
+struct Stat {
+    l1: Vec<f64>,
+    l2: Vec<f64>,
+}
+
+impl Stat {
+    fn cell(&self) -> String {
+        let ms = |v: &[f64]| {
+            let m = v.iter().sum::<f64>() / v.len().max(1) as f64;
+            let s = (v.iter().map(|x| (x - m).powi(2)).sum::<f64>() / v.len().max(1) as f64).sqrt();
+            (m * 100.0, s * 100.0)
+        };
+        let (a, sa) = ms(&self.l1);
+        let (b, sb) = ms(&self.l2);
+        format!("{a:.2}±{sa:.2} / {b:.2}±{sb:.2}")
+    }
+}
+
+pub fn run_eval(args: EvalDitArgs) -> Result<i32, ConvertError> {
+    let vae = load_network(&args.vae)?;
+    let t = vae.cfg.frames;
+    let dits: Vec<(String, MotionDit)> = args
+        .dit
+        .iter()
+        .map(|p| {
+            let d = load_dit(p, &vae)?;
+            let name = format!(
+                "DiT {} ({})",
+                serde_json::to_value(d.cfg.variant).unwrap().as_str().unwrap_or("?"),
+                p.file_stem().unwrap().to_string_lossy()
+            );
+            Ok((name, d))
+        })
+        .collect::<Result<_, ConvertError>>()?;
+    let mut cases: Vec<Case> = Vec::new();
+    for w in generated_windows(&vae, args.generated, args.seed) {
+        cases.push(generated_case(&w, "train (generated)"));
+    }
+    for w in generated_windows(&vae, args.generated, VALIDATION_SEED) {
+        cases.push(generated_case(&w, "val (generated)"));
+    }
+    for input in &args.inputs {
+        let mesh = readers::read_input(input, &read_options_plain())?;
+        let n = mesh.vertices;
+        let starts: Vec<usize> = (0..args.windows_per_input)
+            .map(|i| i * 40)
+            .filter(|s| s + t <= mesh.frame_count())
+            .collect();
+        for s in starts {
+            let mut m = mesh.clone();
+            m.frames = mesh.frames[s * n..(s + t) * n].to_vec();
+            cases.push(Case {
+                mesh: m,
+                split: "shared (held out)",
+            });
+        }
+    }
+    let task_list = tasks(t);
+    let splits = ["train (generated)", "val (generated)", "shared (held out)"];
+    let mut rows: Vec<String> = vec![
+        "repeat observed pose".into(),
+        "linear bone tracks".into(),
+        "VAE reconstruction (all frames seen)".into(),
+    ];
+    rows.extend(dits.iter().map(|(n, _)| n.clone()));
+    // stats[row][task][split]
+    let mut stats: Vec<Vec<Vec<Stat>>> = (0..rows.len())
+        .map(|_| {
+            (0..task_list.len())
+                .map(|_| (0..splits.len()).map(|_| Stat::default()).collect())
+                .collect()
+        })
+        .collect();
+    let mut sample_seconds = vec![0.0; dits.len()];
+    let mut samples = 0usize;
+    let bar = progress_bar(false, cases.len() as u64);
+    for case in &cases {
+        let si = splits.iter().position(|s| *s == case.split).unwrap();
+        let n = case.mesh.vertices;
+        let rest: Vec<DVec3> = case.mesh.rest().iter().map(rigmo_converter::driver::to_dvec).collect();
+        // Upper bound: the VAE's own reconstruction with every frame seen.
+        let all: Vec<usize> = (0..t).collect();
+        let full = prepare(&vae, &case.mesh.frames, n, &all).map_err(candle("eval"))?;
+        let (fr, fw) = world_tracks(&vae, &full, &full.latents).map_err(candle("eval"))?;
+        let recon_rig = rig_from_tracks(&full, &rest, &fr, &fw, t);
+        for (ti, (_, observed, scored)) in task_list.iter().enumerate() {
+            let push = |stats: &mut Vec<Vec<Vec<Stat>>>, row: usize, rig: &Rig| {
+                let (l1, l2) = chamfer_against(&case.mesh, &rest, rig, scored);
+                stats[row][ti][si].l1.push(l1);
+                stats[row][ti][si].l2.push(l2);
+            };
+            let prepared = prepare(&vae, &case.mesh.frames, n, observed).map_err(candle("eval"))?;
+            let (root, world) = world_tracks(&vae, &prepared, &prepared.latents).map_err(candle("eval"))?;
+            let k = prepared.bones.len();
+            for (row, linear) in [(0, false), (1, true)] {
+                let (r, w) = baseline_tracks(&root, &world, k, observed, linear);
+                push(&mut stats, row, &rig_from_tracks(&prepared, &rest, &r, &w, t));
+            }
+            push(&mut stats, 2, &recon_rig);
+            for (di, (_, dit)) in dits.iter().enumerate() {
+                let s0 = Instant::now();
+                let lat = generate_latents(dit, &prepared, args.steps, 0).map_err(candle("eval"))?;
+                sample_seconds[di] += s0.elapsed().as_secs_f64();
+                let (r, w) = world_tracks(&vae, &prepared, &lat).map_err(candle("eval"))?;
+                push(&mut stats, 3 + di, &rig_from_tracks(&prepared, &rest, &r, &w, t));
+            }
+            samples += 1;
+        }
+        bar.inc(1);
+    }
+    bar.finish_and_clear();
+    println!(
+        "Chamfer L1 / L2 (×1e-2, unit cube of each window's first frame), mean ± std over windows; {} DDIM steps.\n",
+        args.steps
+    );
+    for (si, split) in splits.iter().enumerate() {
+        let count = cases.iter().filter(|c| c.split == *split).count();
+        if count == 0 {
+            continue;
+        }
+        println!("### {split}: {count} windows of {t} frames\n");
+        println!(
+            "| method | {} |",
+            task_list.iter().map(|t| t.0.clone()).collect::<Vec<_>>().join(" | ")
+        );
+        println!("|---|{}", "---|".repeat(task_list.len()));
+        for (ri, row) in rows.iter().enumerate() {
+            println!(
+                "| {row} | {} |",
+                (0..task_list.len())
+                    .map(|ti| stats[ri][ti][si].cell())
+                    .collect::<Vec<_>>()
+                    .join(" | ")
+            );
+        }
+        println!();
+    }
+    for (di, (name, _)) in dits.iter().enumerate() {
+        println!(
+            "{name}: {:.3} s per sample ({} samples)",
+            sample_seconds[di] / samples.max(1) as f64,
+            samples
+        );
+    }
+    Ok(exit_code::OK)
+}
+
+fn read_options_plain() -> ReadOptions {
+    ReadOptions::default()
+}

@@ -1,0 +1,215 @@
+//! Shape, gradient and short-training tests of the Motion-DiT on the tiny configs.
+
+use super::condition::weight_moments;
+use super::ista::{BlockContext, IstaBlock};
+use super::latents::{encode_windows, latent_scales, stack, LatentWindow};
+use super::train::{losses, mask_tensor, new_dit, sample_mask, scale_latents, DitTrainConfig, DitTrainer};
+use super::*;
+use crate::network::data::{generate_sequence, prepare_window, Rng};
+use crate::network::train::new_model;
+use crate::network::{Config, RigMoVae};
+use candle_core::{DType, Device, Tensor};
+use candle_nn::{VarBuilder, VarMap};
+
+fn vae() -> RigMoVae {
+    new_model(&Config::tiny(), 3, &Device::Cpu).unwrap().0
+}
+
+fn windows(vae: &RigMoVae, count: usize, seed: u64) -> Vec<LatentWindow> {
+    let cfg = &vae.cfg;
+    let mut rng = Rng::new(seed);
+    let w: Vec<_> = (0..count)
+        .map(|_| prepare_window(&generate_sequence(&mut rng, cfg.points, cfg.frames), cfg.points, cfg).0)
+        .collect();
+    encode_windows(vae, &w, 4, &Device::Cpu).unwrap()
+}
+
+#[test]
+fn every_block_has_the_documented_shapes() {
+    let dev = Device::Cpu;
+    let vae = vae();
+    let data = windows(&vae, 2, 1);
+    let (cfg_v, k, l) = (&vae.cfg, vae.cfg.bones, vae.cfg.frames - 1);
+    let refs: Vec<&LatentWindow> = data.iter().collect();
+    let (cond, lat, frames) = stack(&refs).unwrap();
+    assert_eq!(cond.tokens.dims(), &[2, k, cfg_v.hidden]);
+    assert_eq!(cond.weights.dims(), &[2, cfg_v.points, k]);
+    assert_eq!(lat.local.dims(), &[2, k, l, cfg_v.z_local]);
+    assert_eq!(lat.root.dims(), &[2, l, cfg_v.z_root]);
+    assert_eq!(frames.dims(), &[2, l, cfg_v.points, 3]);
+    assert_eq!(weight_moments(&cond.weights, &cond.rest).unwrap().dims(), &[2, k, 4]);
+
+    for variant in [Variant::Full, Variant::LatentRig, Variant::NoFrameCondition] {
+        let cfg = DitConfig {
+            variant,
+            ..DitConfig::tiny()
+        };
+        let varmap = VarMap::new();
+        let vb = VarBuilder::from_varmap(&varmap, DType::F32, &dev);
+        let enc = condition::ConditionEncoder::new(&cfg, cfg_v.hidden, vb.pp("c")).unwrap();
+        let (a, g) = enc.forward(&cond, variant).unwrap();
+        assert_eq!(a.dims(), &[2, k, cfg.hidden]);
+        assert_eq!(g.dims(), &[2, cfg.hidden]);
+        let block = IstaBlock::new(&cfg, vb.pp("b")).unwrap();
+        let x = Tensor::randn(0f32, 1.0, (2, k + 1, l, cfg.hidden), &dev).unwrap();
+        let time = Tensor::zeros((2, cfg.hidden), DType::F32, &dev).unwrap();
+        let condition = Tensor::cat(&[a, g.unsqueeze(1).unwrap()], 1).unwrap();
+        let keys = Tensor::zeros((2 * (k + 1), l + 1, cfg.hidden), DType::F32, &dev).unwrap();
+        let bias = Tensor::zeros((2 * (k + 1), 1, 1, l + 1), DType::F32, &dev).unwrap();
+        let ctx = BlockContext {
+            time: &time,
+            condition: &condition,
+            frames: variant.uses_frames().then_some((&keys, &bias)),
+        };
+        assert_eq!(block.forward(&x, &ctx).unwrap().dims(), x.dims());
+        let (dit, _) = new_dit(&cfg, &vae, 0, &dev).unwrap();
+        let mask = mask_tensor(&[vec![true; l], vec![false; l]], &dev).unwrap();
+        let v = dit.forward(&lat, &[3, 900], &cond, &lat, &mask).unwrap();
+        assert_eq!(v.local.dims(), lat.local.dims());
+        assert_eq!(v.root.dims(), lat.root.dims());
+    }
+}
+
+#[test]
+fn masks_always_leave_a_frame_to_generate() {
+    let mut rng = Rng::new(4);
+    let mut kinds = std::collections::BTreeSet::new();
+    for _ in 0..2000 {
+        let m = sample_mask(&mut rng, 9);
+        assert_eq!(m.len(), 9);
+        assert!(m.iter().any(|o| !o));
+        kinds.insert((m[0], m[8], m.iter().filter(|o| **o).count()));
+    }
+    // Prediction, continuation and in-betweening all occur.
+    assert!(kinds.contains(&(false, false, 0)));
+    assert!(kinds.iter().any(|&(first, last, _)| first && !last));
+    assert!(kinds.iter().any(|&(_, last, _)| last));
+}
+
+#[test]
+fn observed_frames_are_kept_and_sampling_is_seeded() {
+    let dev = Device::Cpu;
+    let vae = vae();
+    let data = windows(&vae, 1, 2);
+    let (cond, lat, _) = stack(&[&data[0]]).unwrap();
+    let mut cfg = DitConfig::tiny();
+    let (ls, rs) = latent_scales(&data).unwrap();
+    cfg.latent_scale_local = ls;
+    cfg.latent_scale_root = rs;
+    let (dit, _) = new_dit(&cfg, &vae, 1, &dev).unwrap();
+    let schedule = NoiseSchedule::scaled_linear(cfg.timesteps, cfg.beta_start, cfg.beta_end);
+    let l = lat.root.dim(1).unwrap();
+    let mut m = vec![false; l];
+    m[0] = true;
+    let mask = mask_tensor(&[m], &dev).unwrap();
+    let x0 = scale_latents(&lat, &cfg).unwrap();
+    let a = sample::sample(&dit, &schedule, &cond, &x0, &mask, 5, &mut Rng::new(7)).unwrap();
+    let b = sample::sample(&dit, &schedule, &cond, &x0, &mask, 5, &mut Rng::new(7)).unwrap();
+    let c = sample::sample(&dit, &schedule, &cond, &x0, &mask, 5, &mut Rng::new(8)).unwrap();
+    let diff = |x: &Tensor, y: &Tensor| (x - y).unwrap().abs().unwrap().max_all().unwrap().to_scalar::<f32>().unwrap();
+    assert_eq!(diff(&a.local, &b.local), 0.0);
+    assert!(diff(&a.local, &c.local) > 0.0);
+    let kept = diff(&a.local.narrow(2, 0, 1).unwrap(), &x0.local.narrow(2, 0, 1).unwrap());
+    assert_eq!(kept, 0.0);
+}
+
+#[test]
+fn every_dit_variable_gets_a_gradient() {
+    let dev = Device::Cpu;
+    let vae = vae();
+    let data = windows(&vae, 2, 5);
+    let refs: Vec<&LatentWindow> = data.iter().collect();
+    let (cond, lat, frames) = stack(&refs).unwrap();
+    let cfg = DitConfig::tiny();
+    let (dit, varmap) = new_dit(&cfg, &vae, 2, &dev).unwrap();
+    let schedule = NoiseSchedule::scaled_linear(cfg.timesteps, cfg.beta_start, cfg.beta_end);
+    let l = lat.root.dim(1).unwrap();
+    // One sample with an observed frame, so the frame pathway is used.
+    let mut m = vec![false; l];
+    m[0] = true;
+    let mask = mask_tensor(&[m, vec![false; l]], &dev).unwrap();
+    let mut rng = Rng::new(3);
+    let noise = MotionLatents {
+        local: rng.normal_like(&lat.local).unwrap(),
+        root: rng.normal_like(&lat.root).unwrap(),
+    };
+    let out = losses(
+        &dit,
+        &vae,
+        &schedule,
+        &cond,
+        &lat,
+        &frames,
+        &noise,
+        &[500, 200],
+        &mask,
+        [0.5, 1.0, 0.2, 0.1],
+    )
+    .unwrap();
+    // Zero-initialised output heads block every other gradient at the start; nudge them.
+    let data_lock = varmap.data().lock().unwrap();
+    for (name, var) in data_lock.iter() {
+        if name.contains("_out.") {
+            var.set(&Tensor::randn(0f32, 0.1, var.shape(), &dev).unwrap()).unwrap();
+        }
+    }
+    drop(data_lock);
+    let out2 = losses(
+        &dit,
+        &vae,
+        &schedule,
+        &cond,
+        &lat,
+        &frames,
+        &noise,
+        &[500, 200],
+        &mask,
+        [0.5, 1.0, 0.2, 0.1],
+    )
+    .unwrap();
+    assert!(out.parts.iter().all(|p| p.is_finite()));
+    let grads = out2.total.backward().unwrap();
+    for (name, var) in varmap.data().lock().unwrap().iter() {
+        // A key bias shifts every score of a query equally; softmax ignores it, so its
+        // gradient is zero by construction.
+        if name.ends_with(".k.bias") {
+            continue;
+        }
+        let g = grads.get(var.as_tensor()).unwrap_or_else(|| panic!("{name}: no gradient"));
+        let norm = g.sqr().unwrap().sum_all().unwrap().to_scalar::<f32>().unwrap();
+        assert!(norm > 0.0, "{name}: zero gradient");
+    }
+}
+
+#[test]
+fn short_training_run_lowers_the_loss() {
+    let dev = Device::Cpu;
+    let vae = vae();
+    let data = windows(&vae, 8, 6);
+    let mut cfg = DitConfig::tiny();
+    let (ls, rs) = latent_scales(&data).unwrap();
+    cfg.latent_scale_local = ls;
+    cfg.latent_scale_root = rs;
+    let tcfg = DitTrainConfig {
+        steps: 60,
+        batch: 8,
+        lr: 3e-3,
+        warmup: 5,
+        ..DitTrainConfig::default()
+    };
+    let mut tr = DitTrainer::new(&cfg, tcfg, &vae, &dev).unwrap();
+    let refs: Vec<&LatentWindow> = data.iter().collect();
+    let mut first = 0.0;
+    let mut last = 0.0;
+    for step in 0..60 {
+        let log = tr.step(&vae, &refs).unwrap();
+        assert!(log.loss.is_finite());
+        if step < 10 {
+            first += log.loss / 10.0;
+        }
+        if step >= 50 {
+            last += log.loss / 10.0;
+        }
+    }
+    assert!(last < 0.8 * first, "loss {first} -> {last}");
+}
