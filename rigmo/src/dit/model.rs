@@ -56,7 +56,7 @@ pub fn sinusoidal(values: &[f64], dim: usize, device: &Device) -> Result<Tensor>
             .collect();
         out.extend(row.iter().map(|a| a.sin() as f32));
         out.extend(row.iter().map(|a| a.cos() as f32));
-        out.extend(std::iter::repeat(0f32).take(dim - 2 * half));
+        out.extend(std::iter::repeat_n(0f32, dim - 2 * half));
     }
     Tensor::from_vec(out, (values.len(), dim), device)
 }

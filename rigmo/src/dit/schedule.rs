@@ -50,7 +50,7 @@ impl NoiseSchedule {
     /// Per-sample coefficients as [B, 1, ..] tensors shaped to broadcast against `like`.
     fn per_sample(&self, ts: &[usize], like: &Tensor) -> Result<(Tensor, Tensor)> {
         let mut shape = vec![ts.len()];
-        shape.extend(std::iter::repeat(1).take(like.rank() - 1));
+        shape.extend(std::iter::repeat_n(1, like.rank() - 1));
         let (a, s): (Vec<f32>, Vec<f32>) = ts
             .iter()
             .map(|&t| {

@@ -216,7 +216,7 @@ impl DitTrainer {
         )?;
         Ok(DitTrainer {
             schedule: NoiseSchedule::scaled_linear(cfg.timesteps, cfg.beta_start, cfg.beta_end),
-            rng: Rng::new(tcfg.seed ^ 0x5eed_d17),
+            rng: Rng::new(tcfg.seed ^ 0x05ee_dd17),
             cfg: tcfg,
             model,
             varmap,
@@ -230,7 +230,7 @@ impl DitTrainer {
     pub fn resume(&mut self, path: &std::path::Path, step: usize) -> Result<()> {
         self.varmap.load(path)?;
         self.step = step;
-        self.rng = Rng::new(self.cfg.seed ^ 0x5eed_d17 ^ (step as u64).wrapping_mul(0x9e37_79b9));
+        self.rng = Rng::new(self.cfg.seed ^ 0x05ee_dd17 ^ (step as u64).wrapping_mul(0x9e37_79b9));
         Ok(())
     }
 

@@ -1,0 +1,191 @@
+//! The Motion-DiT from the command line: train-dit (and resume), generate (outputs, frame 0
+//! is the rest pose, seeds, refusals) and eval-dit, on tiny models trained here.
+
+mod common;
+
+use common::{evaluate_glb, golden_dir, rigmo};
+use std::path::{Path, PathBuf};
+use std::process::Output;
+
+fn input() -> PathBuf {
+    golden_dir().join("riggedsimple/anim.pc2")
+}
+
+fn run(args: &[&str], paths: &[&Path]) -> Output {
+    let mut c = rigmo();
+    c.args(args);
+    for p in paths {
+        c.arg(p);
+    }
+    c.output().unwrap()
+}
+
+fn ok(o: &Output) -> String {
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    String::from_utf8_lossy(&o.stdout).to_string()
+}
+
+/// A tiny VAE with a 6-frame window and a tiny DiT trained on it.
+fn tiny_models(d: &Path) -> (PathBuf, PathBuf) {
+    let vae = d.join("vae.safetensors");
+    ok(&run(
+        &[
+            "train",
+            "--config",
+            "tiny",
+            "--frames",
+            "6",
+            "--steps",
+            "2",
+            "--batch",
+            "2",
+            "--validation",
+            "2",
+            "-q",
+            "--out",
+        ],
+        &[&vae],
+    ));
+    let dit = d.join("dit.safetensors");
+    let train = |steps: &str, extra: &[&str]| {
+        let mut args = vec![
+            "train-dit",
+            "--config",
+            "tiny",
+            "--steps",
+            steps,
+            "--batch",
+            "2",
+            "--windows",
+            "6",
+            "--validation",
+            "2",
+            "--checkpoint-every",
+            "2",
+            "-q",
+        ];
+        args.extend_from_slice(extra);
+        args.extend_from_slice(&["--vae", vae.to_str().unwrap(), "--out", dit.to_str().unwrap()]);
+        run(&args, &[])
+    };
+    let out = ok(&train("3", &[]));
+    assert!(out.contains("Motion-DiT"), "{out}");
+    let log = std::fs::read_to_string(d.join("dit.log.jsonl")).unwrap();
+    assert_eq!(log.lines().count(), 3);
+    assert!(log.lines().nth(1).unwrap().contains("val_loss"));
+    let cfg: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("dit.json")).unwrap()).unwrap();
+    assert_eq!(cfg["variant"], "full");
+    assert!(cfg["latent_scale_local"].as_f64().unwrap() > 0.0);
+    // --resume continues to --steps in total.
+    ok(&train("4", &["--resume"]));
+    let log = std::fs::read_to_string(d.join("dit.log.jsonl")).unwrap();
+    let steps: Vec<u64> = log
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["step"].as_u64().unwrap())
+        .collect();
+    assert_eq!(steps, [1, 2, 3, 4]);
+    (vae, dit)
+}
+
+#[test]
+fn trains_generates_and_evaluates() {
+    let d = common::tmp("dit", "all");
+    let (vae, dit) = tiny_models(&d);
+    let models = ["--vae", vae.to_str().unwrap(), "--dit", dit.to_str().unwrap()];
+    let input = input();
+    let generate = |name: &str, extra: &[&str]| -> (Output, PathBuf) {
+        let out = d.join(name);
+        let mut args = vec!["generate", input.to_str().unwrap(), "-q", "-o", out.to_str().unwrap()];
+        args.extend_from_slice(&models);
+        args.extend_from_slice(extra);
+        (run(&args, &[]), out)
+    };
+    // In-betweening frames 1..4 between the observed 0 and 5.
+    let (o, glb) = generate("a.glb", &["--observe", "0,5", "--frames", "6", "--seed", "1"]);
+    let line = ok(&o);
+    assert!(line.contains("6 frames (observed 0,5)"), "{line}");
+    assert!(line.contains("CD-L1"), "{line}");
+    let frames = evaluate_glb(&std::fs::read(&glb).unwrap()).unwrap();
+    assert_eq!(frames.len(), 6);
+    // Frame 0 is the input's rest pose.
+    let rest = rigmo_converter::readers::read_input(&input, &Default::default()).unwrap();
+    let n = rest.vertices;
+    let diag = {
+        let pts: Vec<glam::DVec3> = rest.rest().iter().map(rigmo_converter::driver::to_dvec).collect();
+        let (lo, hi) = rigmo::metrics::bbox(&pts);
+        (hi - lo).length()
+    };
+    for (i, p) in frames[0].iter().enumerate() {
+        let q = rest.frames[i];
+        let e = ((p[0] - q[0] as f64).powi(2) + (p[1] - q[1] as f64).powi(2) + (p[2] - q[2] as f64).powi(2)).sqrt();
+        assert!(e < 1e-5 * diag, "vertex {i}: {e}");
+    }
+    assert_eq!(frames[0].len(), n);
+    // The same seed gives the same bytes; another seed other motion.
+    let (o, again) = generate("b.glb", &["--observe", "0,5", "--frames", "6", "--seed", "1"]);
+    ok(&o);
+    assert_eq!(std::fs::read(&glb).unwrap(), std::fs::read(&again).unwrap());
+    let (o, other) = generate("c.glb", &["--observe", "0,5", "--frames", "6", "--seed", "2"]);
+    ok(&o);
+    assert_ne!(std::fs::read(&glb).unwrap(), std::fs::read(&other).unwrap());
+    // A PC2 of prediction from the rest frame has the requested length.
+    let (o, pc2) = generate("p.pc2", &["--frames", "4"]);
+    ok(&o);
+    assert_eq!(std::fs::read(&pc2).unwrap().len(), 32 + 4 * n * 12);
+
+    // Refusals: frame 0 not observed, more frames than the window, missing weights.
+    for (extra, code) in [
+        (vec!["--observe", "1"], 2),
+        (vec!["--frames", "7"], 2),
+        (vec!["--observe", "0,6", "--frames", "6"], 2),
+        (vec!["--frames", "1"], 2),
+    ] {
+        let (o, _) = generate("bad.glb", &extra);
+        assert_eq!(o.status.code(), Some(code), "{extra:?}: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(!d.join("bad.glb").exists());
+    }
+    let missing = d.join("none.safetensors");
+    let o = run(
+        &[
+            "generate",
+            input.to_str().unwrap(),
+            "-o",
+            d.join("x.glb").to_str().unwrap(),
+            "--vae",
+            vae.to_str().unwrap(),
+            "--dit",
+        ],
+        &[&missing],
+    );
+    assert_eq!(o.status.code(), Some(3));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("none.json"));
+
+    // eval-dit prints one table per split with the baselines and the DiT.
+    let table = ok(&run(
+        &[
+            "eval-dit",
+            "--generated",
+            "2",
+            "--steps",
+            "3",
+            "--vae",
+            vae.to_str().unwrap(),
+            "--dit",
+            dit.to_str().unwrap(),
+            input.to_str().unwrap(),
+        ],
+        &[],
+    ));
+    for want in [
+        "train (generated)",
+        "val (generated)",
+        "shared (held out)",
+        "repeat observed pose",
+        "linear bone tracks",
+        "DiT full",
+        "in-between 0,5",
+        "1→5",
+    ] {
+        assert!(table.contains(want), "{want} missing:\n{table}");
+    }
+}
