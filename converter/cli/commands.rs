@@ -118,7 +118,7 @@ pub struct BenchArgs {
 #[derive(Args, Debug)]
 pub struct InputArgs {
     /// Input: a folder of per-frame .obj files, a .pc2 or .mdd cache (topology from --mesh
-    /// or mesh.obj beside it), a .gltf/.glb with morph-target animation, or an Alembic
+    /// or mesh.obj beside it), a .gltf/.glb with morph-target or skinned animation, or an Alembic
     /// (.abc, Ogawa) file with an animated PolyMesh.
     pub input: PathBuf,
     /// Topology (OBJ) for PC2/MDD caches. Default: mesh.obj next to the cache.

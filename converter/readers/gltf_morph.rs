@@ -10,7 +10,7 @@ use glam::{Mat4, Quat, Vec3};
 use gltf::animation::{Interpolation, Property};
 use std::path::Path;
 
-struct Sampler {
+pub(crate) struct Sampler {
     times: Vec<f32>,
     values: Vec<f32>,
     width: usize,
@@ -75,6 +75,123 @@ impl Sampler {
         }
         out
     }
+}
+
+/// Appends a primitive's triangles (lists, strips with alternating winding, fans), its
+/// indices offset by `offset`; points and lines add none.
+pub(crate) fn append_triangles(mode: gltf::mesh::Mode, idx: &[u32], offset: u32, triangles: &mut Vec<[u32; 3]>) {
+    match mode {
+        gltf::mesh::Mode::Triangles => triangles.extend(idx.chunks_exact(3).map(|t| [t[0] + offset, t[1] + offset, t[2] + offset])),
+        gltf::mesh::Mode::TriangleStrip => triangles.extend(idx.windows(3).enumerate().map(|(j, t)| {
+            if j % 2 == 0 {
+                [t[0] + offset, t[1] + offset, t[2] + offset]
+            } else {
+                [t[1] + offset, t[0] + offset, t[2] + offset]
+            }
+        })),
+        gltf::mesh::Mode::TriangleFan => {
+            triangles.extend((1..idx.len().saturating_sub(1)).map(|j| [idx[0] + offset, idx[j] + offset, idx[j + 1] + offset]))
+        }
+        _ => {}
+    }
+}
+
+/// The glTF file and the external buffers it names (for `--deps`).
+pub(crate) fn source_files(doc: &gltf::Document, path: &Path, base_dir: Option<&Path>) -> Vec<std::path::PathBuf> {
+    let mut files = vec![path.to_path_buf()];
+    for b in doc.buffers() {
+        if let gltf::buffer::Source::Uri(uri) = b.source() {
+            if !uri.starts_with("data:") {
+                files.push(base_dir.unwrap_or(Path::new(".")).join(uri));
+            }
+        }
+    }
+    files
+}
+
+/// Every channel of `anim` as (node, property, sampler), and the clip's start and end.
+pub(crate) fn read_samplers<'a>(
+    anim: &gltf::Animation<'a>,
+    get: &(dyn Fn(gltf::Buffer<'a>) -> Option<&'a [u8]> + 'a),
+    bad: &dyn Fn(String) -> ConvertError,
+) -> Result<(Vec<(usize, Property, Sampler)>, f32, f32), ConvertError> {
+    let mut samplers: Vec<(usize, Property, Sampler)> = Vec::new();
+    let (mut start, mut end) = (f32::INFINITY, f32::NEG_INFINITY);
+    for ch in anim.channels() {
+        let reader = ch.reader(|b| get(b));
+        let times: Vec<f32> = reader
+            .read_inputs()
+            .ok_or_else(|| bad("animation sampler without input times".into()))?
+            .collect();
+        let values: Vec<f32> = match reader
+            .read_outputs()
+            .ok_or_else(|| bad("animation sampler without outputs".into()))?
+        {
+            gltf::animation::util::ReadOutputs::Translations(it) => it.flatten().collect(),
+            gltf::animation::util::ReadOutputs::Scales(it) => it.flatten().collect(),
+            gltf::animation::util::ReadOutputs::Rotations(r) => r.into_f32().flatten().collect(),
+            gltf::animation::util::ReadOutputs::MorphTargetWeights(w) => w.into_f32().collect(),
+        };
+        if times.is_empty() || times.windows(2).any(|w| !(w[1] > w[0])) || !times.iter().all(|t| t.is_finite()) {
+            return Err(bad(format!(
+                "animation channel on node {} has empty or non-increasing key times",
+                ch.target().node().index()
+            )));
+        }
+        let keys = times.len()
+            * if ch.sampler().interpolation() == Interpolation::CubicSpline {
+                3
+            } else {
+                1
+            };
+        if values.is_empty() || values.len() % keys != 0 {
+            return Err(bad(format!(
+                "animation channel on node {} has {} output values for {} keys",
+                ch.target().node().index(),
+                values.len(),
+                times.len()
+            )));
+        }
+        start = start.min(times[0]);
+        end = end.max(times[times.len() - 1]);
+        let width = values.len() / keys;
+        samplers.push((
+            ch.target().node().index(),
+            ch.target().property(),
+            Sampler {
+                times,
+                values,
+                width,
+                interpolation: ch.sampler().interpolation(),
+            },
+        ));
+    }
+    Ok((samplers, start, end))
+}
+
+/// A node's local matrix at time `t`: its animated TRS where channels drive it, else its
+/// own matrix or TRS.
+pub(crate) fn local_matrix(nd: &gltf::Node, samplers: &[(usize, Property, Sampler)], t: f32) -> Mat4 {
+    let ni = nd.index();
+    let (mut tr, mut rot, mut sc) = nd.transform().decomposed();
+    let animated = samplers.iter().any(|(tg, p, _)| *tg == ni && *p != Property::MorphTargetWeights);
+    if !animated {
+        if let gltf::scene::Transform::Matrix { matrix: m } = nd.transform() {
+            return Mat4::from_cols_array_2d(&m);
+        }
+    }
+    for (target, prop, s) in samplers {
+        if *target != ni {
+            continue;
+        }
+        match prop {
+            Property::Translation => tr.copy_from_slice(&s.eval(t, false)[..3]),
+            Property::Rotation => rot.copy_from_slice(&s.eval(t, true)[..4]),
+            Property::Scale => sc.copy_from_slice(&s.eval(t, false)[..3]),
+            Property::MorphTargetWeights => {}
+        }
+    }
+    Mat4::from_scale_rotation_translation(Vec3::from(sc), Quat::from_array(rot), Vec3::from(tr))
 }
 
 /// Every index one glTF object gives into another array is inside it (the gltf crate's
@@ -280,6 +397,16 @@ pub fn parse_gltf_morph(
             .find(|c| c.target().property() == Property::MorphTargetWeights)
             .map(|c| c.target().node().index())
     };
+    // No morph-weight animation but a skinned mesh: bake the skin instead.
+    let chosen_drives_weights = match animation {
+        Some(i) => doc.animations().nth(i).map(|a| weights_target(&a).is_some()),
+        None => Some(doc.animations().any(|a| weights_target(&a).is_some())),
+    };
+    if chosen_drives_weights == Some(false) {
+        if let Some(skinned) = doc.nodes().find(|n| n.skin().is_some() && n.mesh().is_some()) {
+            return super::gltf_skin::bake_skin(doc, &buffers, &skinned, path, base_dir, fps, animation);
+        }
+    }
     let (anim, node_index) = match animation {
         Some(i) => {
             let a = doc
@@ -292,7 +419,7 @@ pub fn parse_gltf_morph(
         None => doc
             .animations()
             .find_map(|a| weights_target(&a).map(|n| (a.clone(), n)))
-            .ok_or_else(|| bad("no animation drives morph target weights (rigmo reads morph-target animation from glTF)".into()))?,
+            .ok_or_else(|| bad("no animation drives morph target weights and no node has a skinned mesh (rigmo reads morph-target or skinned animation from glTF)".into()))?,
     };
     let node = doc
         .nodes()
@@ -302,57 +429,7 @@ pub fn parse_gltf_morph(
         .mesh()
         .ok_or_else(|| bad(format!("node {node_index} has morph weights animated but no mesh")))?;
 
-    let mut samplers: Vec<(usize, Property, Sampler)> = Vec::new();
-    let (mut start, mut end) = (f32::INFINITY, f32::NEG_INFINITY);
-    for ch in anim.channels() {
-        let reader = ch.reader(get);
-        let times: Vec<f32> = reader
-            .read_inputs()
-            .ok_or_else(|| bad("animation sampler without input times".into()))?
-            .collect();
-        let values: Vec<f32> = match reader
-            .read_outputs()
-            .ok_or_else(|| bad("animation sampler without outputs".into()))?
-        {
-            gltf::animation::util::ReadOutputs::Translations(it) => it.flatten().collect(),
-            gltf::animation::util::ReadOutputs::Scales(it) => it.flatten().collect(),
-            gltf::animation::util::ReadOutputs::Rotations(r) => r.into_f32().flatten().collect(),
-            gltf::animation::util::ReadOutputs::MorphTargetWeights(w) => w.into_f32().collect(),
-        };
-        if times.is_empty() || times.windows(2).any(|w| !(w[1] > w[0])) || !times.iter().all(|t| t.is_finite()) {
-            return Err(bad(format!(
-                "animation channel on node {} has empty or non-increasing key times",
-                ch.target().node().index()
-            )));
-        }
-        let keys = times.len()
-            * if ch.sampler().interpolation() == Interpolation::CubicSpline {
-                3
-            } else {
-                1
-            };
-        if values.is_empty() || values.len() % keys != 0 {
-            return Err(bad(format!(
-                "animation channel on node {} has {} output values for {} keys",
-                ch.target().node().index(),
-                values.len(),
-                times.len()
-            )));
-        }
-        start = start.min(times[0]);
-        end = end.max(times[times.len() - 1]);
-        let width = values.len() / keys;
-        samplers.push((
-            ch.target().node().index(),
-            ch.target().property(),
-            Sampler {
-                times,
-                values,
-                width,
-                interpolation: ch.sampler().interpolation(),
-            },
-        ));
-    }
+    let (samplers, start, end) = read_samplers(&anim, &get, &bad)?;
     let fps = fps.unwrap_or(super::DEFAULT_FPS);
     let frame_count = (((end - start) as f64) * fps + 1e-6).floor() as usize + 1;
     if frame_count > 1_000_000 {
@@ -389,20 +466,7 @@ pub fn parse_gltf_morph(
                 prim.index()
             )));
         }
-        match prim.mode() {
-            gltf::mesh::Mode::Triangles => triangles.extend(idx.chunks_exact(3).map(|t| [t[0] + offset, t[1] + offset, t[2] + offset])),
-            gltf::mesh::Mode::TriangleStrip => triangles.extend(idx.windows(3).enumerate().map(|(j, t)| {
-                if j % 2 == 0 {
-                    [t[0] + offset, t[1] + offset, t[2] + offset]
-                } else {
-                    [t[1] + offset, t[0] + offset, t[2] + offset]
-                }
-            })),
-            gltf::mesh::Mode::TriangleFan => {
-                triangles.extend((1..idx.len().saturating_sub(1)).map(|j| [idx[0] + offset, idx[j] + offset, idx[j + 1] + offset]))
-            }
-            _ => {}
-        }
+        append_triangles(prim.mode(), &idx, offset, &mut triangles);
         let mut prim_targets = reader.read_morph_targets();
         for (j, tgt) in targets.iter_mut().enumerate() {
             let d: Vec<[f32; 3]> = match prim_targets.next() {
@@ -446,35 +510,14 @@ pub fn parse_gltf_morph(
         let mut weights = default_weights.clone();
         let mut world = Mat4::IDENTITY;
         for &ni in &chain {
-            let nd = doc.nodes().nth(ni).unwrap();
-            let (mut tr, mut rot, mut sc) = nd.transform().decomposed();
-            let mut matrix = None;
-            if let gltf::scene::Transform::Matrix { matrix: m } = nd.transform() {
-                matrix = Some(Mat4::from_cols_array_2d(&m));
-            }
-            for (target, prop, s) in &samplers {
-                if *target != ni {
-                    continue;
-                }
-                match prop {
-                    Property::Translation => tr.copy_from_slice(&s.eval(t, false)[..3]),
-                    Property::Rotation => rot.copy_from_slice(&s.eval(t, true)[..4]),
-                    Property::Scale => sc.copy_from_slice(&s.eval(t, false)[..3]),
-                    Property::MorphTargetWeights if ni == node_index => {
-                        let v = s.eval(t, false);
-                        for (w, x) in weights.iter_mut().zip(v) {
-                            *w = x;
-                        }
-                    }
-                    _ => {}
+            world *= local_matrix(&doc.nodes().nth(ni).unwrap(), &samplers, t);
+        }
+        for (target, prop, s) in &samplers {
+            if *target == node_index && *prop == Property::MorphTargetWeights {
+                for (w, x) in weights.iter_mut().zip(s.eval(t, false)) {
+                    *w = x;
                 }
             }
-            let local = if samplers.iter().any(|(tg, p, _)| *tg == ni && *p != Property::MorphTargetWeights) || matrix.is_none() {
-                Mat4::from_scale_rotation_translation(Vec3::from(sc), Quat::from_array(rot), Vec3::from(tr))
-            } else {
-                matrix.unwrap()
-            };
-            world *= local;
         }
         for i in 0..n {
             let mut p = Vec3::from(base[i]);
@@ -487,14 +530,7 @@ pub fn parse_gltf_morph(
             frames.push(world.transform_point3(p).to_array());
         }
     }
-    let mut files = vec![path.to_path_buf()];
-    for b in doc.buffers() {
-        if let gltf::buffer::Source::Uri(uri) = b.source() {
-            if !uri.starts_with("data:") {
-                files.push(base_dir.unwrap_or(Path::new(".")).join(uri));
-            }
-        }
-    }
+    let files = source_files(doc, path, base_dir);
     Ok(AnimatedMesh {
         frames,
         triangles,

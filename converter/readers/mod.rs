@@ -4,6 +4,7 @@
 pub mod alembic;
 pub mod bytes;
 pub mod gltf_morph;
+pub mod gltf_skin;
 pub mod mdd;
 pub mod obj;
 pub mod objseq;

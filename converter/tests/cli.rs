@@ -227,3 +227,46 @@ fn trains_a_network_and_converts_with_it() {
     assert!(!o.status.success());
     assert!(String::from_utf8_lossy(&o.stderr).contains("bogus.safetensors"));
 }
+
+#[test]
+fn a_skinned_glb_rigmo_wrote_reads_back_as_its_reconstruction() {
+    let d = tmp("skinned-in");
+    let o = rigmo()
+        .args(["convert", fox().to_str().unwrap(), "--bones", "6", "-q", "-o"])
+        .arg(d.join("a.glb"))
+        .arg("-o")
+        .arg(d.join("a.pc2"))
+        .arg("-o")
+        .arg(d.join("q.glb"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    // The skinned file is an input like any cache: baked on read, it is the skinned
+    // reconstruction the converter wrote as PC2.
+    let o = rigmo()
+        .arg("cache")
+        .arg(d.join("a.glb"))
+        .arg("-o")
+        .arg(d.join("baked"))
+        .output()
+        .unwrap();
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let pc2 = |p: &Path| rigmo_converter::readers::pc2::parse_pc2(&std::fs::read(p).unwrap(), p).unwrap();
+    let (recon, baked) = (pc2(&d.join("a.pc2")), pc2(&d.join("baked/anim.pc2")));
+    let n = recon.points;
+    let (recon, baked) = (recon.frames, baked.frames);
+    assert_eq!(recon.len(), baked.len());
+    let diff = common::max_relative_difference(&recon, &baked, n);
+    // 16-bit weights in the file against f64 weights in the reconstruction.
+    assert!(diff < 1e-4, "{diff:e} of the diagonal");
+    // A quantised file is refused with the reason, not misread.
+    let o = rigmo()
+        .args(["convert", fox().to_str().unwrap(), "--bones", "6", "-q", "--quantize", "-o"])
+        .arg(d.join("q.glb"))
+        .output()
+        .unwrap();
+    assert!(o.status.success());
+    let o = rigmo().arg("inspect").arg(d.join("q.glb")).output().unwrap();
+    assert_eq!(o.status.code(), Some(4));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("KHR_mesh_quantization"));
+}
