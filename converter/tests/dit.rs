@@ -133,6 +133,16 @@ fn trains_generates_and_evaluates() {
     ok(&o);
     assert_eq!(std::fs::read(&pc2).unwrap().len(), 32 + 4 * n * 12);
 
+    // A skinned .glb rigmo wrote is an input too (its skin is baked on read).
+    let skinned = d.join("in.glb");
+    ok(&run(&["convert", input.to_str().unwrap(), "--bones", "4", "-q", "-o"], &[&skinned]));
+    let mut args = vec!["generate", skinned.to_str().unwrap(), "-q", "--frames", "3"];
+    args.extend_from_slice(&models);
+    let from_glb = d.join("from-glb.glb");
+    args.extend_from_slice(&["-o", from_glb.to_str().unwrap()]);
+    ok(&run(&args, &[]));
+    assert_eq!(evaluate_glb(&std::fs::read(&from_glb).unwrap()).unwrap().len(), 3);
+
     // Refusals: frame 0 not observed, more frames than the window, missing weights.
     for (extra, code) in [
         (vec!["--observe", "1"], 2),
