@@ -12,7 +12,7 @@ use rigmo::dit::train::{losses, mask_tensor, new_dit, scale_latents, DitTrainCon
 use rigmo::dit::{DitConfig, MotionDit, MotionLatents, Variant};
 use rigmo::math::Rigid;
 use rigmo::metrics::{chamfer_frame, chamfer_normalisation};
-use rigmo::network::data::{generate_sequence, prepare_window, Rng, Window};
+use rigmo::network::data::{generate_sequence_at, prepare_window, Rng, Window};
 use rigmo::network::infer::influences_from_bones;
 use rigmo::network::RigMoVae;
 use rigmo::Rig;
@@ -60,12 +60,17 @@ pub(crate) fn load_dit(path: &Path, vae: &RigMoVae) -> Result<MotionDit, Convert
     Ok(dit)
 }
 
-/// Generated windows of the VAE's size; the same seed gives the same windows.
+/// Generated windows of the VAE's size, at tempos log-uniform in [1/32, 1] (from slow,
+/// capture-like motion to the generator's fastest); the same seed gives the same windows.
 fn generated_windows(vae: &RigMoVae, count: usize, seed: u64) -> Vec<Window> {
     let cfg = &vae.cfg;
     let mut rng = Rng::new(seed);
+    let mut tempo_rng = Rng::new(seed ^ 0x7e3d_0000);
     (0..count)
-        .map(|_| prepare_window(&generate_sequence(&mut rng, cfg.points, cfg.frames), cfg.points, cfg).0)
+        .map(|_| {
+            let tempo = (tempo_rng.uniform() * 32f64.ln()).exp() / 32.0;
+            prepare_window(&generate_sequence_at(&mut rng, cfg.points, cfg.frames, tempo), cfg.points, cfg).0
+        })
         .collect()
 }
 
@@ -478,7 +483,11 @@ fn tasks(t: usize) -> Vec<(String, Vec<usize>, Vec<usize>)> {
 /// Slerp/lerp of two rigid motions at u (u > 1 extrapolates at constant velocity).
 fn blend(a: &Rigid, b: &Rigid, u: f64) -> Rigid {
     let (qa, qb) = (a.quat(), b.quat());
-    let rel = qb * qa.inverse();
+    let mut rel = qb * qa.inverse();
+    // The short way round: q and −q are one rotation.
+    if rel.w < 0.0 {
+        rel = -rel;
+    }
     let (axis, angle) = rel.to_axis_angle();
     let q = glam::DQuat::from_axis_angle(axis, angle * u) * qa;
     Rigid::from_quat_trans(q, a.trans + (b.trans - a.trans) * u)

@@ -224,6 +224,13 @@ impl Rng {
 /// their surfaces, smooth skinning by distance to each segment, sinusoidal joint rotations,
 /// root rotation and drift, and a small per-point wobble.
 pub fn generate_sequence(rng: &mut Rng, points: usize, frames: usize) -> Vec<[f32; 3]> {
+    generate_sequence_at(rng, points, frames, 1.0)
+}
+
+/// As [`generate_sequence`], with the motion's clock scaled by `tempo`: at 1 the window
+/// spans 0.5-3 cycles of each joint; real 30 fps captures move far less per frame, so the
+/// Motion-DiT trains on a spread of tempos.
+pub fn generate_sequence_at(rng: &mut Rng, points: usize, frames: usize, tempo: f64) -> Vec<[f32; 3]> {
     use glam::{DQuat, DVec3};
     let bones = 2 + (rng.uniform() * 7.0) as usize;
     let mut start = vec![DVec3::ZERO; bones];
@@ -285,7 +292,7 @@ pub fn generate_sequence(rng: &mut Rng, points: usize, frames: usize) -> Vec<[f3
     let wobble = rng.range(0.0, 0.01);
     let mut out = Vec::with_capacity(points * frames);
     for f in 0..frames {
-        let time = f as f64 / frames.max(2) as f64;
+        let time = tempo * f as f64 / frames.max(2) as f64;
         // Forward kinematics: each bone rotates about its start joint.
         let mut world: Vec<(DQuat, DVec3)> = vec![(DQuat::IDENTITY, DVec3::ZERO); bones];
         for b in 0..bones {
