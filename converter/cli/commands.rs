@@ -904,3 +904,27 @@ pub(crate) fn write_output(
         OutputKind::ObjFolder => write_obj_folder(path, &cache::reconstruct(rest, rig), mesh.vertices, &mesh.triangles),
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::Cli;
+    use clap::CommandFactory;
+
+    /// Every subcommand's long flags are unique (clap's own checks, `debug_assert`, only
+    /// run in debug builds; a flattened argument group can repeat a flag unnoticed).
+    #[test]
+    fn command_line_definition_is_consistent() {
+        fn check(cmd: &clap::Command) {
+            let mut seen = std::collections::HashSet::new();
+            for a in cmd.get_arguments() {
+                if let Some(long) = a.get_long() {
+                    assert!(seen.insert(long), "{}: --{long} is defined twice", cmd.get_name());
+                }
+            }
+            cmd.get_subcommands().for_each(check);
+        }
+        let cli = Cli::command();
+        cli.clone().debug_assert();
+        check(&cli);
+    }
+}

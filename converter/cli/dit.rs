@@ -322,9 +322,6 @@ pub struct GenerateArgs {
     pub dit: PathBuf,
     #[arg(long, value_name = "MODEL.safetensors", default_value = DEFAULT_VAE)]
     pub vae: PathBuf,
-    /// Output frame rate (default: the input's).
-    #[arg(long)]
-    pub fps: Option<f64>,
     #[arg(short, long)]
     pub quiet: bool,
 }
@@ -371,7 +368,7 @@ pub fn run_generate(args: GenerateArgs) -> Result<i32, ConvertError> {
     let kinds = check_outputs(&args.input.input, &args.outputs)?;
     let read_opts = ReadOptions {
         mesh: args.input.mesh.clone(),
-        fps: args.fps,
+        fps: args.input.fps,
         animation: args.input.animation,
         abc_path: args.input.abc_path.clone(),
     };
