@@ -213,3 +213,56 @@ fn short_training_run_lowers_the_loss() {
     }
     assert!(last < 0.8 * first, "loss {first} -> {last}");
 }
+
+#[test]
+fn world_tracks_reproduce_the_vae_reconstruction_in_world_units() {
+    use crate::network::data::batch;
+    let dev = Device::Cpu;
+    let (vae, varmap) = new_model(&Config::tiny(), 3, &dev).unwrap();
+    // Zero-initialised heads would make every motion the identity; give them values.
+    for (name, var) in varmap.data().lock().unwrap().iter() {
+        if name.contains("fc2") || name.contains("head2") {
+            var.set(&Tensor::randn(0f32, 0.3, var.shape(), &dev).unwrap()).unwrap();
+        }
+    }
+    let cfg = &vae.cfg;
+    let mut rng = Rng::new(21);
+    let seq = generate_sequence(&mut rng, cfg.points, cfg.frames);
+    // World units far from the unit cube.
+    let world: Vec<[f32; 3]> = seq
+        .iter()
+        .map(|p| [p[0] * 40.0 + 7.0, p[1] * 40.0 - 3.0, p[2] * 40.0 + 100.0])
+        .collect();
+    let n = cfg.points;
+    let all: Vec<usize> = (0..cfg.frames).collect();
+    let prepared = generate::prepare(&vae, &world, n, &all).unwrap();
+    let (root, tracks) = generate::world_tracks(&vae, &prepared, &prepared.latents).unwrap();
+    let k = prepared.bones.len();
+    assert_eq!((root.len(), tracks.len()), (cfg.frames, cfg.frames * k));
+    // The VAE's own reconstruction of the same window, in its normalised coordinates.
+    let (w, norm, _) = prepare_window(&world, n, cfg);
+    let out = vae
+        .forward(&batch(std::slice::from_ref(&w), cfg.neighbors, &dev).unwrap(), None, true)
+        .unwrap();
+    let recon: Vec<f32> = out.recon.flatten_all().unwrap().to_vec1().unwrap(); // [L, N, 3]
+    let weights: Vec<f32> = prepared.cond.weights.flatten_all().unwrap().to_vec1().unwrap(); // [N, K]
+    let rest: Vec<f32> = prepared.cond.rest.flatten_all().unwrap().to_vec1().unwrap(); // [N, 3]
+    let c = glam::DVec3::from(norm.centre);
+    let mut worst: f64 = 0.0;
+    for f in 1..cfg.frames {
+        for i in 0..n {
+            let p = glam::DVec3::new(rest[3 * i] as f64, rest[3 * i + 1] as f64, rest[3 * i + 2] as f64) / norm.scale + c;
+            let mut x = glam::DVec3::ZERO;
+            for b in 0..k {
+                x += weights[i * k + b] as f64 * tracks[f * k + b].apply(p);
+            }
+            let r = ((f - 1) * n + i) * 3;
+            let want = glam::DVec3::new(recon[r] as f64, recon[r + 1] as f64, recon[r + 2] as f64) / norm.scale + c;
+            worst = worst.max((x - want).length());
+        }
+    }
+    assert!(worst < 1e-3, "largest difference {worst} (the figure is about 80 units across)");
+    // And the motion is not the identity, so the comparison means something.
+    let moved = tracks[k..].iter().map(|m| (m.apply(c) - c).length()).fold(0.0, f64::max);
+    assert!(moved > 0.5, "{moved}");
+}
