@@ -4,12 +4,13 @@
 //! glTF/USD outputs as `convert`.
 
 use crate::commands::{check_outputs, load_network, progress_bar, write_output, InputArgs};
+use crate::train::{append_log, last_logged_step, open_log, save_weights};
 use clap::Args;
 use glam::DVec3;
 use rigmo::dit::generate::{generate_latents, prepare, world_tracks, Prepared};
-use rigmo::dit::latents::{encode_windows, latent_scales, stack, LatentWindow};
-use rigmo::dit::train::{losses, mask_tensor, new_dit, scale_latents, DitTrainConfig, DitTrainer};
-use rigmo::dit::{DitConfig, MotionDit, MotionLatents, Variant};
+use rigmo::dit::latents::{encode_windows, latent_scales, LatentWindow};
+use rigmo::dit::train::{batch_losses, new_dit, DitTrainConfig, DitTrainer};
+use rigmo::dit::{DitConfig, MotionDit, Variant};
 use rigmo::math::Rigid;
 use rigmo::metrics::{chamfer_frame, chamfer_normalisation};
 use rigmo::network::data::{generate_sequence_at, prepare_window, Rng, Window};
@@ -20,7 +21,6 @@ use rigmo_converter::readers::{self, ReadOptions};
 use rigmo_converter::writers::gltf::GltfOptions;
 use rigmo_converter::writers::{self, cache};
 use rigmo_converter::{exit_code, AnimatedMesh, ConvertError};
-use std::io::Write;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
 
@@ -159,30 +159,7 @@ fn validation_loss(tr: &DitTrainer, vae: &RigMoVae, data: &[LatentWindow]) -> ca
     let mut total = 0.0;
     for chunk in data.chunks(16) {
         let refs: Vec<&LatentWindow> = chunk.iter().collect();
-        let (cond, lat, frames) = stack(&refs)?;
-        let x0 = scale_latents(&lat, &tr.model.cfg)?;
-        let l = x0.root.dim(1)?;
-        let masks: Vec<Vec<bool>> = (0..chunk.len()).map(|_| rigmo::dit::train::sample_mask(&mut rng, l)).collect();
-        let mask = mask_tensor(&masks, x0.local.device())?;
-        let ts: Vec<usize> = (0..chunk.len())
-            .map(|_| (rng.uniform() * tr.schedule.len() as f64) as usize % tr.schedule.len())
-            .collect();
-        let noise = MotionLatents {
-            local: rng.normal_like(&x0.local)?,
-            root: rng.normal_like(&x0.root)?,
-        };
-        let out = losses(
-            &tr.model,
-            vae,
-            &tr.schedule,
-            &cond,
-            &x0,
-            &frames,
-            &noise,
-            &ts,
-            &mask,
-            tr.cfg.loss_weights,
-        )?;
+        let out = batch_losses(&tr.model, vae, &tr.schedule, tr.cfg.loss_weights, &refs, &mut rng)?;
         total += out.total.to_scalar::<f32>()? as f64 * chunk.len() as f64;
     }
     Ok(total / data.len().max(1) as f64)
@@ -224,38 +201,16 @@ pub fn run_train(args: TrainDitArgs) -> Result<i32, ConvertError> {
     let mut tr = DitTrainer::new(&cfg, tcfg, &vae, &dev).map_err(candle("training"))?;
     let log_path = args.out.with_extension("log.jsonl");
     let first_step = if args.resume {
-        let done = std::fs::read_to_string(&log_path)
-            .map_err(|e| ConvertError::io(&log_path, e))?
-            .lines()
-            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-            .filter_map(|v| v["step"].as_u64())
-            .max()
-            .unwrap_or(0) as usize;
+        let done = last_logged_step(&log_path)?;
         tr.resume(&args.out, done)
             .map_err(|e| bad("resume", format!("{}: {e}", args.out.display())))?;
         done
     } else {
         0
     };
-    let mut log = std::fs::OpenOptions::new()
-        .create(true)
-        .append(args.resume)
-        .write(true)
-        .truncate(!args.resume)
-        .open(&log_path)
-        .map_err(|e| ConvertError::Write {
-            path: log_path.clone(),
-            message: e.to_string(),
-        })?;
+    let mut log = open_log(&log_path, args.resume)?;
     writers::write_atomic(&args.out.with_extension("json"), &serde_json::to_vec_pretty(&cfg).unwrap())?;
-    let save = |tr: &DitTrainer| -> Result<(), ConvertError> {
-        let tmp = args.out.with_extension("tmp.safetensors");
-        tr.save(&tmp).map_err(candle("save"))?;
-        std::fs::rename(&tmp, &args.out).map_err(|e| ConvertError::Write {
-            path: args.out.clone(),
-            message: e.to_string(),
-        })
-    };
+    let save = |tr: &DitTrainer| save_weights(&args.out, |tmp| tr.save(tmp).map_err(candle("save")));
     let bar = progress_bar(args.quiet, args.steps as u64);
     let mut pick = Rng::new(args.seed.wrapping_add(first_step as u64).wrapping_add(99));
     let t0 = Instant::now();
@@ -277,10 +232,7 @@ pub fn run_train(args: TrainDitArgs) -> Result<i32, ConvertError> {
             save(&tr)?;
             tracing::info!("step {}: loss {:.4e}, validation loss {v:.4e}, {rate:.2} steps/s", l.step, l.loss);
         }
-        writeln!(log, "{entry}").map_err(|e| ConvertError::Write {
-            path: log_path.clone(),
-            message: e.to_string(),
-        })?;
+        append_log(&mut log, &log_path, &entry)?;
     }
     bar.finish_and_clear();
     println!(

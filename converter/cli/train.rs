@@ -10,7 +10,7 @@ use rigmo::network::Config;
 use rigmo_converter::readers::{self, ReadOptions};
 use rigmo_converter::{exit_code, writers, AnimatedMesh, ConvertError};
 use std::io::Write;
-use std::path::PathBuf;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 #[derive(Args, Debug)]
@@ -82,6 +82,49 @@ fn read_caches(dirs: &[PathBuf], frames: usize) -> Result<Vec<AnimatedMesh>, Con
     Ok(out)
 }
 
+/// The highest step in a training log (JSON lines with a "step"), 0 for none.
+pub(crate) fn last_logged_step(log_path: &Path) -> Result<usize, ConvertError> {
+    Ok(std::fs::read_to_string(log_path)
+        .map_err(|e| ConvertError::io(log_path, e))?
+        .lines()
+        .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
+        .filter_map(|v| v["step"].as_u64())
+        .max()
+        .unwrap_or(0) as usize)
+}
+
+/// The loss log, appended to when resuming, else started afresh.
+pub(crate) fn open_log(log_path: &Path, resume: bool) -> Result<std::fs::File, ConvertError> {
+    std::fs::OpenOptions::new()
+        .create(true)
+        .append(resume)
+        .write(true)
+        .truncate(!resume)
+        .open(log_path)
+        .map_err(|e| ConvertError::Write {
+            path: log_path.to_path_buf(),
+            message: e.to_string(),
+        })
+}
+
+pub(crate) fn append_log(log: &mut std::fs::File, log_path: &Path, entry: &serde_json::Value) -> Result<(), ConvertError> {
+    writeln!(log, "{entry}").map_err(|e| ConvertError::Write {
+        path: log_path.to_path_buf(),
+        message: e.to_string(),
+    })
+}
+
+/// Writes weights through `write` to a temporary name beside `out`, then renames, so a
+/// run killed mid-save leaves the last checkpoint whole.
+pub(crate) fn save_weights(out: &Path, write: impl FnOnce(&Path) -> Result<(), ConvertError>) -> Result<(), ConvertError> {
+    let tmp = out.with_extension("tmp.safetensors");
+    write(&tmp)?;
+    std::fs::rename(&tmp, out).map_err(|e| ConvertError::Write {
+        path: out.to_path_buf(),
+        message: e.to_string(),
+    })
+}
+
 pub fn run(args: TrainArgs) -> Result<i32, ConvertError> {
     let mut cfg = Config::by_name(&args.config).ok_or_else(|| bad("config", format!("'{}': use cpu, tiny or paper", args.config)))?;
     if let Some(t) = args.frames {
@@ -107,13 +150,7 @@ pub fn run(args: TrainArgs) -> Result<i32, ConvertError> {
     let mut trainer = Trainer::new(&cfg, tcfg.clone(), &dev).map_err(ce)?;
     let log_path = args.out.with_extension("log.jsonl");
     let first_step = if args.resume {
-        let done = std::fs::read_to_string(&log_path)
-            .map_err(|e| ConvertError::io(&log_path, e))?
-            .lines()
-            .filter_map(|l| serde_json::from_str::<serde_json::Value>(l).ok())
-            .filter_map(|v| v["step"].as_u64())
-            .max()
-            .unwrap_or(0) as usize;
+        let done = last_logged_step(&log_path)?;
         trainer
             .resume(&args.out, done)
             .map_err(|e| bad("resume", format!("{}: {e}", args.out.display())))?;
@@ -144,28 +181,12 @@ pub fn run(args: TrainArgs) -> Result<i32, ConvertError> {
             prepare_window(&generate_sequence(rng, cfg.points, cfg.frames), cfg.points, &cfg).0
         }
     };
-    let mut log = std::fs::OpenOptions::new()
-        .create(true)
-        .append(args.resume)
-        .write(true)
-        .truncate(!args.resume)
-        .open(&log_path)
-        .map_err(|e| ConvertError::Write {
-            path: log_path.clone(),
-            message: e.to_string(),
-        })?;
+    let mut log = open_log(&log_path, args.resume)?;
     let cfg_json = serde_json::to_vec_pretty(&cfg).unwrap();
     writers::write_atomic(&args.out.with_extension("json"), &cfg_json)?;
     let bar = progress_bar(args.quiet, args.steps as u64);
     let started = Instant::now();
-    let save = |trainer: &Trainer| -> Result<(), ConvertError> {
-        let tmp = args.out.with_extension("tmp.safetensors");
-        trainer.save_ema(&tmp).map_err(ce)?;
-        std::fs::rename(&tmp, &args.out).map_err(|e| ConvertError::Write {
-            path: args.out.clone(),
-            message: e.to_string(),
-        })
-    };
+    let save = |trainer: &Trainer| save_weights(&args.out, |tmp| trainer.save_ema(tmp).map_err(ce));
     for step in first_step..args.steps {
         let windows: Vec<Window> = (0..args.batch).map(|_| sample(&mut rng)).collect();
         let l = trainer.step(&windows).map_err(ce)?;
@@ -180,10 +201,7 @@ pub fn run(args: TrainArgs) -> Result<i32, ConvertError> {
             save(&trainer)?;
             tracing::info!("step {}: loss {:.4e}, validation MSE {v:.4e}, {rate:.2} steps/s", l.step, l.loss);
         }
-        writeln!(log, "{entry}").map_err(|e| ConvertError::Write {
-            path: log_path.clone(),
-            message: e.to_string(),
-        })?;
+        append_log(&mut log, &log_path, &entry)?;
     }
     bar.finish_and_clear();
     println!(

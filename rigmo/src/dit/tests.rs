@@ -24,6 +24,16 @@ fn windows(vae: &RigMoVae, count: usize, seed: u64) -> Vec<LatentWindow> {
     encode_windows(vae, &w, 4, &Device::Cpu).unwrap()
 }
 
+/// The tiny DiT config with latent scales measured on `data`, as train-dit does.
+fn scaled_tiny(data: &[LatentWindow]) -> DitConfig {
+    let (ls, rs) = latent_scales(data).unwrap();
+    DitConfig {
+        latent_scale_local: ls,
+        latent_scale_root: rs,
+        ..DitConfig::tiny()
+    }
+}
+
 #[test]
 fn every_block_has_the_documented_shapes() {
     let dev = Device::Cpu;
@@ -92,10 +102,7 @@ fn observed_frames_are_kept_and_sampling_is_seeded() {
     let vae = vae();
     let data = windows(&vae, 1, 2);
     let (cond, lat, _) = stack(&[&data[0]]).unwrap();
-    let mut cfg = DitConfig::tiny();
-    let (ls, rs) = latent_scales(&data).unwrap();
-    cfg.latent_scale_local = ls;
-    cfg.latent_scale_root = rs;
+    let cfg = scaled_tiny(&data);
     let (dit, _) = new_dit(&cfg, &vae, 1, &dev).unwrap();
     let schedule = NoiseSchedule::scaled_linear(cfg.timesteps, cfg.beta_start, cfg.beta_end);
     let l = lat.root.dim(1).unwrap();
@@ -133,6 +140,14 @@ fn every_dit_variable_gets_a_gradient() {
         local: rng.normal_like(&lat.local).unwrap(),
         root: rng.normal_like(&lat.root).unwrap(),
     };
+    // Zero-initialised output heads block every other gradient at the start; nudge them.
+    let data_lock = varmap.data().lock().unwrap();
+    for (name, var) in data_lock.iter() {
+        if name.contains("_out.") {
+            var.set(&Tensor::randn(0f32, 0.1, var.shape(), &dev).unwrap()).unwrap();
+        }
+    }
+    drop(data_lock);
     let out = losses(
         &dit,
         &vae,
@@ -146,29 +161,8 @@ fn every_dit_variable_gets_a_gradient() {
         [0.5, 1.0, 0.2, 0.1],
     )
     .unwrap();
-    // Zero-initialised output heads block every other gradient at the start; nudge them.
-    let data_lock = varmap.data().lock().unwrap();
-    for (name, var) in data_lock.iter() {
-        if name.contains("_out.") {
-            var.set(&Tensor::randn(0f32, 0.1, var.shape(), &dev).unwrap()).unwrap();
-        }
-    }
-    drop(data_lock);
-    let out2 = losses(
-        &dit,
-        &vae,
-        &schedule,
-        &cond,
-        &lat,
-        &frames,
-        &noise,
-        &[500, 200],
-        &mask,
-        [0.5, 1.0, 0.2, 0.1],
-    )
-    .unwrap();
     assert!(out.parts.iter().all(|p| p.is_finite()));
-    let grads = out2.total.backward().unwrap();
+    let grads = out.total.backward().unwrap();
     for (name, var) in varmap.data().lock().unwrap().iter() {
         // A key bias shifts every score of a query equally; softmax ignores it, so its
         // gradient is zero by construction.
@@ -186,10 +180,7 @@ fn short_training_run_lowers_the_loss() {
     let dev = Device::Cpu;
     let vae = vae();
     let data = windows(&vae, 8, 6);
-    let mut cfg = DitConfig::tiny();
-    let (ls, rs) = latent_scales(&data).unwrap();
-    cfg.latent_scale_local = ls;
-    cfg.latent_scale_root = rs;
+    let cfg = scaled_tiny(&data);
     let tcfg = DitTrainConfig {
         steps: 60,
         batch: 8,

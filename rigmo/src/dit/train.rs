@@ -10,7 +10,7 @@ use super::model::{MotionDit, MotionLatents};
 use super::schedule::NoiseSchedule;
 use crate::network::data::Rng;
 use crate::network::skinning_layer::skin_points_lbs;
-use crate::network::train::{seed_variables, sorted_vars};
+use crate::network::train::{clip_gradients, seed_variables, sorted_vars, warmup_cosine};
 use crate::network::RigMoVae;
 use candle_core::{DType, Device, Result, Tensor, Var, D};
 use candle_nn::{Optimizer, ParamsAdamW, VarBuilder, VarMap};
@@ -57,11 +57,7 @@ pub struct DitStepLog {
 
 /// Cosine annealing to zero after a linear warm-up.
 pub fn learning_rate(cfg: &DitTrainConfig, step: usize) -> f64 {
-    if step < cfg.warmup {
-        return cfg.lr * (step + 1) as f64 / cfg.warmup as f64;
-    }
-    let p = (step - cfg.warmup) as f64 / cfg.steps.saturating_sub(cfg.warmup).max(1) as f64;
-    cfg.lr * 0.5 * (1.0 + (std::f64::consts::PI * p.min(1.0)).cos())
+    warmup_cosine(cfg.lr, cfg.warmup, cfg.steps, step, 0.0)
 }
 
 /// A random frame mask over L latent frames (true = observed), from the task families
@@ -128,6 +124,19 @@ fn rotation_distance(a: &Tensor, b: &Tensor) -> Result<Tensor> {
     1.0 - (a * b)?.sum(D::Minus1)?.abs()?
 }
 
+/// What one training batch draws: frame masks [B, L], diffusion steps [B] and noise.
+pub fn draw_training_noise(rng: &mut Rng, x0: &MotionLatents, timesteps: usize) -> Result<(Tensor, Vec<usize>, MotionLatents)> {
+    let (b, l) = (x0.root.dim(0)?, x0.root.dim(1)?);
+    let masks: Vec<Vec<bool>> = (0..b).map(|_| sample_mask(rng, l)).collect();
+    let mask = mask_tensor(&masks, x0.local.device())?;
+    let ts: Vec<usize> = (0..b).map(|_| (rng.uniform() * timesteps as f64) as usize % timesteps).collect();
+    let noise = MotionLatents {
+        local: rng.normal_like(&x0.local)?,
+        root: rng.normal_like(&x0.root)?,
+    };
+    Ok((mask, ts, noise))
+}
+
 pub struct DitLosses {
     pub total: Tensor,
     pub parts: [f64; 4],
@@ -179,6 +188,22 @@ pub fn losses(
         parts: [s(&lat)?, s(&rot)?, s(&trans)?, s(&vert)?],
         total,
     })
+}
+
+/// The objective on `windows` with masks, steps and noise drawn from `rng` (training
+/// steps and the fixed-seed validation loss share it).
+pub fn batch_losses(
+    dit: &MotionDit,
+    vae: &RigMoVae,
+    schedule: &NoiseSchedule,
+    weights: [f64; 4],
+    windows: &[&LatentWindow],
+    rng: &mut Rng,
+) -> Result<DitLosses> {
+    let (cond, latents, frames) = stack(windows)?;
+    let x0 = scale_latents(&latents, &dit.cfg)?;
+    let (mask, ts, noise) = draw_training_noise(rng, &x0, schedule.len())?;
+    losses(dit, vae, schedule, &cond, &x0, &frames, &noise, &ts, &mask, weights)
 }
 
 pub fn new_dit(cfg: &DitConfig, vae: &RigMoVae, seed: u64, device: &Device) -> Result<(MotionDit, VarMap)> {
@@ -240,50 +265,14 @@ impl DitTrainer {
 
     /// One optimisation step on `windows` (same point count).
     pub fn step(&mut self, vae: &RigMoVae, windows: &[&LatentWindow]) -> Result<DitStepLog> {
-        let (cond, latents, frames) = stack(windows)?;
-        let x0 = scale_latents(&latents, &self.model.cfg)?;
-        let l = x0.root.dim(1)?;
-        let dev = x0.local.device().clone();
-        let masks: Vec<Vec<bool>> = (0..windows.len()).map(|_| sample_mask(&mut self.rng, l)).collect();
-        let mask = mask_tensor(&masks, &dev)?;
-        let n = self.schedule.len();
-        let ts: Vec<usize> = (0..windows.len()).map(|_| (self.rng.uniform() * n as f64) as usize % n).collect();
-        let noise = MotionLatents {
-            local: self.rng.normal_like(&x0.local)?,
-            root: self.rng.normal_like(&x0.root)?,
-        };
-        let out = losses(
-            &self.model,
-            vae,
-            &self.schedule,
-            &cond,
-            &x0,
-            &frames,
-            &noise,
-            &ts,
-            &mask,
-            self.cfg.loss_weights,
-        )?;
-        let grads = out.total.backward()?;
-        let mut norm2 = 0.0;
-        for v in &self.vars {
-            if let Some(g) = grads.get(v.as_tensor()) {
-                norm2 += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
-            }
-        }
-        let norm = norm2.sqrt();
-        let mut grads = grads;
-        if norm.is_finite() && norm > self.cfg.clip {
-            let scale = self.cfg.clip / norm;
-            for v in &self.vars {
-                if let Some(g) = grads.remove(v.as_tensor()) {
-                    grads.insert(v.as_tensor(), (g * scale)?);
-                }
-            }
-        }
+        let out = batch_losses(&self.model, vae, &self.schedule, self.cfg.loss_weights, windows, &mut self.rng)?;
+        let mut grads = out.total.backward()?;
+        let norm = clip_gradients(&mut grads, &self.vars, self.cfg.clip)?;
         let lr = learning_rate(&self.cfg, self.step);
         self.opt.set_learning_rate(lr);
-        self.opt.step(&grads)?;
+        if norm.is_finite() {
+            self.opt.step(&grads)?;
+        }
         self.step += 1;
         Ok(DitStepLog {
             step: self.step,

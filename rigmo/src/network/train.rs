@@ -56,11 +56,16 @@ pub struct StepLog {
 
 /// Learning rate at `step`: linear warm-up, then cosine decay to 10%.
 pub fn learning_rate(cfg: &TrainConfig, step: usize) -> f64 {
-    if step < cfg.warmup {
-        return cfg.lr * (step + 1) as f64 / cfg.warmup as f64;
+    warmup_cosine(cfg.lr, cfg.warmup, cfg.steps, step, 0.1)
+}
+
+/// `lr` ramped linearly over `warmup` steps, then cosine-decayed to `floor`·`lr` at `steps`.
+pub fn warmup_cosine(lr: f64, warmup: usize, steps: usize, step: usize, floor: f64) -> f64 {
+    if step < warmup {
+        return lr * (step + 1) as f64 / warmup as f64;
     }
-    let p = (step - cfg.warmup) as f64 / (cfg.steps.saturating_sub(cfg.warmup)).max(1) as f64;
-    cfg.lr * (0.1 + 0.9 * 0.5 * (1.0 + (std::f64::consts::PI * p.min(1.0)).cos()))
+    let p = (step - warmup) as f64 / (steps.saturating_sub(warmup)).max(1) as f64;
+    lr * (floor + (1.0 - floor) * 0.5 * (1.0 + (std::f64::consts::PI * p.min(1.0)).cos()))
 }
 
 /// Overwrites every variable with seeded values, so the same seed gives the same network
@@ -94,6 +99,28 @@ pub fn seed_variables(varmap: &VarMap, seed: u64) -> Result<()> {
         var.set(&Tensor::from_vec(fresh, t.shape(), t.device())?)?;
     }
     Ok(())
+}
+
+/// Scales `grads` so their global norm over `vars` is at most `clip`; returns the norm
+/// before clipping. A non-finite norm is returned as it is and nothing is scaled (callers
+/// skip that step).
+pub fn clip_gradients(grads: &mut candle_core::backprop::GradStore, vars: &[Var], clip: f64) -> Result<f64> {
+    let mut norm2 = 0.0;
+    for v in vars {
+        if let Some(g) = grads.get(v.as_tensor()) {
+            norm2 += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
+        }
+    }
+    let norm = norm2.sqrt();
+    if norm.is_finite() && norm > clip {
+        let scale = clip / norm;
+        for v in vars {
+            if let Some(g) = grads.remove(v.as_tensor()) {
+                grads.insert(v.as_tensor(), (g * scale)?);
+            }
+        }
+    }
+    Ok(norm)
 }
 
 /// Variables in name order, so every sum over them (the gradient norm) is taken in the
@@ -179,23 +206,8 @@ impl Trainer {
         let anneal = ((self.step as f64) / (self.cfg.kl_anneal * self.cfg.steps as f64).max(1.0)).min(1.0);
         let loss = (&mse + (&out.kl * (self.cfg.kl_weight * anneal))?)?;
         let mut grads = loss.backward()?;
-        // Clip the global gradient norm.
         let vars = sorted_vars(&self.varmap);
-        let mut norm2 = 0.0;
-        for v in &vars {
-            if let Some(g) = grads.get(v.as_tensor()) {
-                norm2 += g.sqr()?.sum_all()?.to_scalar::<f32>()? as f64;
-            }
-        }
-        let norm = norm2.sqrt();
-        if norm.is_finite() && norm > self.cfg.clip {
-            let scale = self.cfg.clip / norm;
-            for v in &vars {
-                if let Some(g) = grads.remove(v.as_tensor()) {
-                    grads.insert(v.as_tensor(), (g * scale)?);
-                }
-            }
-        }
+        let norm = clip_gradients(&mut grads, &vars, self.cfg.clip)?;
         let lr = learning_rate(&self.cfg, self.step);
         self.opt.set_learning_rate(lr);
         if norm.is_finite() {
