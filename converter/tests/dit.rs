@@ -199,3 +199,33 @@ fn trains_generates_and_evaluates() {
         assert!(table.contains(want), "{want} missing:\n{table}");
     }
 }
+
+/// The weights shipped in models/ load together and generate on a bundled example.
+#[test]
+fn shipped_models_generate_on_the_fox() {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let d = common::tmp("dit", "shipped");
+    let out = d.join("fox.glb");
+    let o = run(
+        &[
+            "generate",
+            golden_dir().join("fox_walk/anim.pc2").to_str().unwrap(),
+            "--fps",
+            "30",
+            "--observe",
+            "0,9",
+            "-o",
+            out.to_str().unwrap(),
+            "--vae",
+            root.join("models/rigmo-cpu.safetensors").to_str().unwrap(),
+            "--dit",
+            root.join("models/rigmo-dit-cpu.safetensors").to_str().unwrap(),
+        ],
+        &[],
+    );
+    let line = ok(&o);
+    assert_eq!(evaluate_glb(&std::fs::read(&out).unwrap()).unwrap().len(), 10);
+    // The in-between frames stay near the walk (CD-L1 in the unit cube of frame 0).
+    let l1: f64 = line.split("CD-L1 ").nth(1).unwrap().split(',').next().unwrap().parse().unwrap();
+    assert!(l1 < 0.1, "{line}");
+}
