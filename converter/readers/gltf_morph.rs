@@ -530,21 +530,36 @@ pub fn parse_gltf_morph(
             frames.push(world.transform_point3(p).to_array());
         }
     }
-    let files = source_files(doc, path, base_dir);
-    Ok(AnimatedMesh {
+    Ok(gltf_sequence(doc, path, base_dir, &mesh, &node, frames, n, triangles, fps))
+}
+
+/// The sequence a glTF reader returns: positions [T, N] of `mesh` on `node`, Y up.
+#[allow(clippy::too_many_arguments)]
+pub(crate) fn gltf_sequence(
+    doc: &gltf::Document,
+    path: &Path,
+    base_dir: Option<&Path>,
+    mesh: &gltf::Mesh,
+    node: &gltf::Node,
+    frames: Vec<[f32; 3]>,
+    vertices: usize,
+    triangles: Vec<[u32; 3]>,
+    fps: f64,
+) -> AnimatedMesh {
+    AnimatedMesh {
+        vertices,
         frames,
         triangles,
-        vertices: n,
         fps,
         source: SourceInfo {
             path: path.to_path_buf(),
             format: "gltf".into(),
             name: mesh.name().map(String::from).or(node.name().map(String::from)),
             up_axis: Some("Y".into()),
-            files,
+            files: source_files(doc, path, base_dir),
             warnings: Vec::new(),
         },
-    })
+    }
 }
 
 #[cfg(test)]

@@ -5,8 +5,8 @@
 //! same plain vertex cache every other reader gives, so a skinned file can be re-rigged,
 //! cached, or used as `generate`'s input.
 
-use super::gltf_morph::{append_triangles, local_matrix, read_samplers, source_files};
-use crate::ir::{AnimatedMesh, SourceInfo};
+use super::gltf_morph::{append_triangles, gltf_sequence, local_matrix, read_samplers};
+use crate::ir::AnimatedMesh;
 use crate::ConvertError;
 use glam::{Mat4, Vec3};
 use std::path::Path;
@@ -147,20 +147,7 @@ pub(crate) fn bake_skin(
             frames.push(out.to_array());
         }
     }
-    Ok(AnimatedMesh {
-        frames,
-        triangles,
-        vertices: n,
-        fps,
-        source: SourceInfo {
-            path: path.to_path_buf(),
-            format: "gltf".into(),
-            name: mesh.name().map(String::from).or(node.name().map(String::from)),
-            up_axis: Some("Y".into()),
-            files: source_files(doc, path, base_dir),
-            warnings: Vec::new(),
-        },
-    })
+    Ok(gltf_sequence(doc, path, base_dir, &mesh, node, frames, n, triangles, fps))
 }
 
 /// World matrix of node `i` at time `t`, memoised in `world`. The parent chain is walked

@@ -10,10 +10,10 @@ use super::model::{MotionDit, MotionLatents};
 use super::schedule::NoiseSchedule;
 use crate::network::data::Rng;
 use crate::network::skinning_layer::skin_points_lbs;
-use crate::network::train::{clip_gradients, seed_variables, sorted_vars, warmup_cosine};
+use crate::network::train::{clip_gradients, seeded_model, sorted_vars, warmup_cosine};
 use crate::network::RigMoVae;
-use candle_core::{DType, Device, Result, Tensor, Var, D};
-use candle_nn::{Optimizer, ParamsAdamW, VarBuilder, VarMap};
+use candle_core::{Device, Result, Tensor, Var, D};
+use candle_nn::{Optimizer, ParamsAdamW, VarMap};
 
 #[derive(Clone, Debug, serde::Serialize, serde::Deserialize)]
 #[serde(default)]
@@ -207,11 +207,9 @@ pub fn batch_losses(
 }
 
 pub fn new_dit(cfg: &DitConfig, vae: &RigMoVae, seed: u64, device: &Device) -> Result<(MotionDit, VarMap)> {
-    let varmap = VarMap::new();
-    let vb = VarBuilder::from_varmap(&varmap, DType::F32, device);
-    let model = MotionDit::new(cfg, vae.cfg.hidden, vae.cfg.z_local, vae.cfg.z_root, vb)?;
-    seed_variables(&varmap, seed)?;
-    Ok((model, varmap))
+    seeded_model(seed, device, |vb| {
+        MotionDit::new(cfg, vae.cfg.hidden, vae.cfg.z_local, vae.cfg.z_root, vb)
+    })
 }
 
 pub struct DitTrainer {

@@ -134,9 +134,13 @@ pub fn sorted_vars(varmap: &VarMap) -> Vec<Var> {
 
 /// The model and its variables, freshly seeded.
 pub fn new_model(cfg: &Config, seed: u64, device: &Device) -> Result<(RigMoVae, VarMap)> {
+    seeded_model(seed, device, |vb| RigMoVae::new(cfg, vb))
+}
+
+/// Builds a model on a fresh f32 `VarMap` and seeds its variables (`seed_variables`).
+pub fn seeded_model<T>(seed: u64, device: &Device, build: impl FnOnce(VarBuilder) -> Result<T>) -> Result<(T, VarMap)> {
     let varmap = VarMap::new();
-    let vb = VarBuilder::from_varmap(&varmap, DType::F32, device);
-    let model = RigMoVae::new(cfg, vb)?;
+    let model = build(VarBuilder::from_varmap(&varmap, DType::F32, device))?;
     seed_variables(&varmap, seed)?;
     Ok((model, varmap))
 }
