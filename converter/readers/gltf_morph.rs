@@ -109,16 +109,19 @@ pub(crate) fn source_files(doc: &gltf::Document, path: &Path, base_dir: Option<&
     files
 }
 
+/// Animation channels as (target node, property, sampler).
+pub(crate) type Channels = Vec<(usize, Property, Sampler)>;
+
 /// Every channel of `anim` as (node, property, sampler), and the clip's start and end.
 pub(crate) fn read_samplers<'a>(
     anim: &gltf::Animation<'a>,
     get: &(dyn Fn(gltf::Buffer<'a>) -> Option<&'a [u8]> + 'a),
     bad: &dyn Fn(String) -> ConvertError,
-) -> Result<(Vec<(usize, Property, Sampler)>, f32, f32), ConvertError> {
+) -> Result<(Channels, f32, f32), ConvertError> {
     let mut samplers: Vec<(usize, Property, Sampler)> = Vec::new();
     let (mut start, mut end) = (f32::INFINITY, f32::NEG_INFINITY);
     for ch in anim.channels() {
-        let reader = ch.reader(|b| get(b));
+        let reader = ch.reader(get);
         let times: Vec<f32> = reader
             .read_inputs()
             .ok_or_else(|| bad("animation sampler without input times".into()))?
