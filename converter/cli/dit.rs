@@ -16,6 +16,7 @@ use rigmo::metrics::{chamfer_frame, chamfer_normalisation};
 use rigmo::network::data::{generate_sequence_at, prepare_window, Rng, Window};
 use rigmo::network::infer::influences_from_bones;
 use rigmo::network::RigMoVae;
+use rigmo::skinning::Influences;
 use rigmo::Rig;
 use rigmo_converter::readers::{self, ReadOptions};
 use rigmo_converter::writers::gltf::GltfOptions;
@@ -121,33 +122,25 @@ pub struct TrainDitArgs {
 /// The seed validation windows are drawn with, far from any training seed.
 const VALIDATION_SEED: u64 = 0x7a11_da7e;
 
+/// `per_cache` windows at random starts of every cache under `dirs` with at least the
+/// VAE's point count (smaller meshes would not batch with the generated windows).
 fn read_cache_windows(dirs: &[PathBuf], vae: &RigMoVae, rng: &mut Rng, per_cache: usize) -> Result<Vec<Window>, ConvertError> {
     let cfg = &vae.cfg;
     let mut out = Vec::new();
-    for dir in dirs {
-        let assets = if dir.is_dir() && crate::commands::is_batch(dir) {
-            readers::discover_assets(dir, None)?.into_iter().map(|a| a.input).collect()
-        } else {
-            vec![dir.clone()]
-        };
-        for input in assets {
-            let mesh = readers::read_input(&input, &ReadOptions::default())?;
-            if mesh.vertices < cfg.points || mesh.frame_count() < cfg.frames {
-                tracing::warn!(
-                    "{}: {} vertices, {} frames; needs {} and {}, skipped",
-                    input.display(),
-                    mesh.vertices,
-                    mesh.frame_count(),
-                    cfg.points,
-                    cfg.frames
-                );
-                continue;
-            }
-            for _ in 0..per_cache {
-                let start = (rng.uniform() * (mesh.frame_count() - cfg.frames + 1) as f64) as usize;
-                let n = mesh.vertices;
-                out.push(prepare_window(&mesh.frames[start * n..(start + cfg.frames) * n], n, cfg).0);
-            }
+    for mesh in crate::train::read_caches(dirs, cfg.frames)? {
+        if mesh.vertices < cfg.points {
+            tracing::warn!(
+                "{}: {} vertices, fewer than {}; skipped",
+                mesh.source.path.display(),
+                mesh.vertices,
+                cfg.points
+            );
+            continue;
+        }
+        let n = mesh.vertices;
+        for _ in 0..per_cache {
+            let start = (rng.uniform() * (mesh.frame_count() - cfg.frames + 1) as f64) as usize;
+            out.push(prepare_window(&mesh.frames[start * n..(start + cfg.frames) * n], n, cfg).0);
         }
     }
     Ok(out)
@@ -309,11 +302,16 @@ fn check_observed(observe: &[usize], frames: usize, window: usize, input_frames:
     Ok(obs)
 }
 
-/// A rig over `frames` frames from world tracks of the whole window.
-fn rig_from_tracks(prepared: &Prepared, rest: &[DVec3], root: &[Rigid], world: &[Rigid], frames: usize) -> Rig {
+/// A rig over `frames` frames from world tracks of the whole window; `influences` are the
+/// prepared bones' on the full mesh (`influences_from_bones`).
+fn rig_from_tracks(prepared: &Prepared, influences: &[Influences], root: &[Rigid], world: &[Rigid], frames: usize) -> Rig {
     let k = prepared.bones.len();
-    let influences = influences_from_bones(rest, &prepared.bones, 4);
-    Rig::from_world_tracks(prepared.bones.clone(), influences, root[..frames].to_vec(), &world[..frames * k])
+    Rig::from_world_tracks(
+        prepared.bones.clone(),
+        influences.to_vec(),
+        root[..frames].to_vec(),
+        &world[..frames * k],
+    )
 }
 
 pub fn run_generate(args: GenerateArgs) -> Result<i32, ConvertError> {
@@ -335,7 +333,8 @@ pub fn run_generate(args: GenerateArgs) -> Result<i32, ConvertError> {
     let latents = generate_latents(&dit, &prepared, args.steps, args.seed).map_err(candle("generate"))?;
     let (root, world) = world_tracks(&vae, &prepared, &latents).map_err(candle("generate"))?;
     let rest: Vec<DVec3> = mesh.rest().iter().map(rigmo_converter::driver::to_dvec).collect();
-    let rig = rig_from_tracks(&prepared, &rest, &root, &world, args.frames);
+    let influences = influences_from_bones(&rest, &prepared.bones, 4);
+    let rig = rig_from_tracks(&prepared, &influences, &root, &world, args.frames);
     let seconds = t0.elapsed().as_secs_f64();
     let out_frames: Vec<[f32; 3]> = cache::reconstruct(&rest, &rig);
     let out_mesh = AnimatedMesh {
@@ -537,7 +536,7 @@ pub fn run_eval(args: EvalDitArgs) -> Result<i32, ConvertError> {
         cases.push(generated_case(&w, "val (generated)"));
     }
     for input in &args.inputs {
-        let mesh = readers::read_input(input, &read_options_plain())?;
+        let mesh = readers::read_input(input, &ReadOptions::default())?;
         let n = mesh.vertices;
         let starts: Vec<usize> = (0..args.windows_per_input)
             .map(|i| i * 40)
@@ -579,7 +578,7 @@ pub fn run_eval(args: EvalDitArgs) -> Result<i32, ConvertError> {
         let all: Vec<usize> = (0..t).collect();
         let full = prepare(&vae, &case.mesh.frames, n, &all).map_err(candle("eval"))?;
         let (fr, fw) = world_tracks(&vae, &full, &full.latents).map_err(candle("eval"))?;
-        let recon_rig = rig_from_tracks(&full, &rest, &fr, &fw, t);
+        let recon_rig = rig_from_tracks(&full, &influences_from_bones(&rest, &full.bones, 4), &fr, &fw, t);
         for (ti, (_, observed, scored)) in task_list.iter().enumerate() {
             let push = |stats: &mut Vec<Vec<Vec<Stat>>>, row: usize, rig: &Rig| {
                 let (l1, l2) = chamfer_against(&case.mesh, &rest, rig, scored);
@@ -589,9 +588,10 @@ pub fn run_eval(args: EvalDitArgs) -> Result<i32, ConvertError> {
             let prepared = prepare(&vae, &case.mesh.frames, n, observed).map_err(candle("eval"))?;
             let (root, world) = world_tracks(&vae, &prepared, &prepared.latents).map_err(candle("eval"))?;
             let k = prepared.bones.len();
+            let influences = influences_from_bones(&rest, &prepared.bones, 4);
             for (row, linear) in [(0, false), (1, true)] {
                 let (r, w) = baseline_tracks(&root, &world, k, observed, linear);
-                push(&mut stats, row, &rig_from_tracks(&prepared, &rest, &r, &w, t));
+                push(&mut stats, row, &rig_from_tracks(&prepared, &influences, &r, &w, t));
             }
             push(&mut stats, 2, &recon_rig);
             for (di, (_, dit)) in dits.iter().enumerate() {
@@ -599,7 +599,7 @@ pub fn run_eval(args: EvalDitArgs) -> Result<i32, ConvertError> {
                 let lat = generate_latents(dit, &prepared, args.steps, 0).map_err(candle("eval"))?;
                 sample_seconds[di] += s0.elapsed().as_secs_f64();
                 let (r, w) = world_tracks(&vae, &prepared, &lat).map_err(candle("eval"))?;
-                push(&mut stats, 3 + di, &rig_from_tracks(&prepared, &rest, &r, &w, t));
+                push(&mut stats, 3 + di, &rig_from_tracks(&prepared, &influences, &r, &w, t));
             }
             samples += 1;
         }
@@ -640,8 +640,4 @@ pub fn run_eval(args: EvalDitArgs) -> Result<i32, ConvertError> {
         );
     }
     Ok(exit_code::OK)
-}
-
-fn read_options_plain() -> ReadOptions {
-    ReadOptions::default()
 }

@@ -58,7 +58,9 @@ fn bad(name: &'static str, reason: String) -> ConvertError {
     }
 }
 
-fn read_caches(dirs: &[PathBuf], frames: usize) -> Result<Vec<AnimatedMesh>, ConvertError> {
+/// Every input under `dirs` (assets of folders, or the paths themselves) with at least
+/// `frames` frames; shorter ones are skipped with a warning.
+pub(crate) fn read_caches(dirs: &[PathBuf], frames: usize) -> Result<Vec<AnimatedMesh>, ConvertError> {
     let mut out = Vec::new();
     for d in dirs {
         let assets = if crate::commands::is_batch(d) {

@@ -109,6 +109,17 @@ pub(crate) fn source_files(doc: &gltf::Document, path: &Path, base_dir: Option<&
     files
 }
 
+/// Animation `i` of the file, or an error naming how many there are.
+pub(crate) fn nth_animation<'a>(
+    doc: &'a gltf::Document,
+    i: usize,
+    bad: &dyn Fn(String) -> ConvertError,
+) -> Result<gltf::Animation<'a>, ConvertError> {
+    doc.animations()
+        .nth(i)
+        .ok_or_else(|| bad(format!("--animation {i}: the file has {} animations", doc.animations().len())))
+}
+
 /// Animation channels as (target node, property, sampler).
 pub(crate) type Channels = Vec<(usize, Property, Sampler)>;
 
@@ -412,10 +423,7 @@ pub fn parse_gltf_morph(
     }
     let (anim, node_index) = match animation {
         Some(i) => {
-            let a = doc
-                .animations()
-                .nth(i)
-                .ok_or_else(|| bad(format!("--animation {i}: the file has {} animations", doc.animations().len())))?;
+            let a = nth_animation(doc, i, &bad)?;
             let node = weights_target(&a).ok_or_else(|| bad(format!("animation {i} does not drive morph target weights")))?;
             (a, node)
         }

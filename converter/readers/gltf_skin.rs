@@ -5,7 +5,7 @@
 //! same plain vertex cache every other reader gives, so a skinned file can be re-rigged,
 //! cached, or used as `generate`'s input.
 
-use super::gltf_morph::{append_triangles, gltf_sequence, local_matrix, read_samplers};
+use super::gltf_morph::{append_triangles, gltf_sequence, local_matrix, nth_animation, read_samplers};
 use crate::ir::AnimatedMesh;
 use crate::ConvertError;
 use glam::{Mat4, Vec3};
@@ -23,10 +23,7 @@ pub(crate) fn bake_skin(
     let bad = |m: String| ConvertError::invalid(path, m);
     let get = |b: gltf::Buffer| buffers.get(b.index()).map(|d| &d.0[..]);
     let anim = match animation {
-        Some(i) => doc
-            .animations()
-            .nth(i)
-            .ok_or_else(|| bad(format!("--animation {i}: the file has {} animations", doc.animations().len())))?,
+        Some(i) => nth_animation(doc, i, &bad)?,
         None => doc
             .animations()
             .next()

@@ -12,7 +12,6 @@ use crate::gaussian::GaussianBone;
 use crate::math::Rigid;
 use crate::network::data::{batch, prepare_window, Normalization, Rng};
 use crate::network::infer::bones_to_world;
-use crate::network::skinning_layer::{gaussian_weights, top_k_weights};
 use crate::network::RigMoVae;
 use candle_core::{Device, Result, Tensor};
 use glam::{DQuat, DVec3};
@@ -58,7 +57,7 @@ pub fn prepare(vae: &RigMoVae, frames: &[[f32; 3]], n: usize, observed: &[usize]
     let (w, norm, _) = prepare_window(&filled, n, &vae.cfg);
     let b = batch(std::slice::from_ref(&w), vae.cfg.neighbors, &Device::Cpu)?;
     let enc = vae.encode(&b)?;
-    let weights = top_k_weights(&gaussian_weights(&enc.rest, &enc.rig.centers, &enc.rig.scales, &enc.rig.quats)?, 4)?;
+    let weights = enc.weights(4)?;
     let bones = bones_to_world(&enc.rig.centers, &enc.rig.scales, &enc.rig.quats, &norm)?;
     Ok(Prepared {
         cond: RigCondition {

@@ -5,7 +5,6 @@
 use super::condition::RigCondition;
 use super::model::MotionLatents;
 use crate::network::data::{batch, Window};
-use crate::network::skinning_layer::{gaussian_weights, top_k_weights};
 use crate::network::RigMoVae;
 use candle_core::{Device, Result, Tensor};
 
@@ -32,7 +31,7 @@ pub fn encode_windows(vae: &RigMoVae, windows: &[Window], chunk: usize, device: 
     for group in windows.chunks(chunk.max(1)) {
         let b = batch(group, vae.cfg.neighbors, device)?;
         let enc = vae.encode(&b)?;
-        let weights = top_k_weights(&gaussian_weights(&enc.rest, &enc.rig.centers, &enc.rig.scales, &enc.rig.quats)?, 4)?;
+        let weights = enc.weights(4)?;
         let t = b.frames.dim(1)?;
         let targets = b.frames.narrow(1, 1, t - 1)?;
         for i in 0..group.len() {

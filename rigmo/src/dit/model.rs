@@ -140,8 +140,8 @@ impl MotionDit {
                 .broadcast_add(&(1.0 - &m)?.broadcast_mul(&self.generated)?)?;
             x = x.broadcast_add(&flag)?;
             // Keys: one rest-frame key per stream, then the clean frames; unobserved hidden.
-            let stream = Tensor::cat(&[anchors.clone(), global.unsqueeze(1)?], 1)?; // [B, S, H]
-            let rest = stream.broadcast_add(&self.rest_key)?.unsqueeze(2)?; // [B, S, 1, H]
+            // Each stream's own condition token (the condition tokens are one per stream).
+            let rest = condition.broadcast_add(&self.rest_key)?.unsqueeze(2)?; // [B, S, 1, H]
             let seen = self.tokens(clean, &anchors, &global, &frame_pos)?.broadcast_add(&self.observed)?;
             let keys = Tensor::cat(&[rest, seen], 2)?.reshape((b * s, l + 1, h))?;
             let hide = ((1.0 - mask)? * -1e9)?; // [B, L]

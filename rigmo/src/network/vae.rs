@@ -37,6 +37,16 @@ pub struct Encoded {
     pub post: Posterior,
 }
 
+impl Encoded {
+    /// [B, N, K] the Gaussian bones' skinning weights on the rest points, top `keep`.
+    pub fn weights(&self, keep: usize) -> Result<Tensor> {
+        top_k_weights(
+            &gaussian_weights(&self.rest, &self.rig.centers, &self.rig.scales, &self.rig.quats)?,
+            keep,
+        )
+    }
+}
+
 pub struct RigMoVae {
     pub cfg: Config,
     rig: RigBranch,
