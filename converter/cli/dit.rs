@@ -13,7 +13,7 @@ use rigmo::dit::train::{batch_losses, new_dit, DitTrainConfig, DitTrainer};
 use rigmo::dit::{DitConfig, MotionDit, Variant};
 use rigmo::math::Rigid;
 use rigmo::metrics::{chamfer_frame, chamfer_normalisation};
-use rigmo::network::data::{generate_sequence_at, prepare_window, Rng, Window};
+use rigmo::network::data::{generate_sequence_at, prepare_window, Rng, Surface, Window};
 use rigmo::network::infer::influences_from_bones;
 use rigmo::network::RigMoVae;
 use rigmo::skinning::Influences;
@@ -70,7 +70,13 @@ fn generated_windows(vae: &RigMoVae, count: usize, seed: u64) -> Vec<Window> {
     (0..count)
         .map(|_| {
             let tempo = (tempo_rng.uniform() * 32f64.ln()).exp() / 32.0;
-            prepare_window(&generate_sequence_at(&mut rng, cfg.points, cfg.frames, tempo), cfg.points, cfg).0
+            prepare_window(
+                &generate_sequence_at(&mut rng, cfg.points, cfg.frames, tempo),
+                cfg.points,
+                Surface::Points,
+                cfg,
+            )
+            .0
         })
         .collect()
 }
@@ -140,7 +146,15 @@ fn read_cache_windows(dirs: &[PathBuf], vae: &RigMoVae, rng: &mut Rng, per_cache
         let n = mesh.vertices;
         for _ in 0..per_cache {
             let start = (rng.uniform() * (mesh.frame_count() - cfg.frames + 1) as f64) as usize;
-            out.push(prepare_window(&mesh.frames[start * n..(start + cfg.frames) * n], n, cfg).0);
+            out.push(
+                prepare_window(
+                    &mesh.frames[start * n..(start + cfg.frames) * n],
+                    n,
+                    Surface::Mesh(&mesh.triangles),
+                    cfg,
+                )
+                .0,
+            );
         }
     }
     Ok(out)
@@ -329,7 +343,7 @@ pub fn run_generate(args: GenerateArgs) -> Result<i32, ConvertError> {
     let observed = check_observed(&args.observe, args.frames, vae.cfg.frames, mesh.frame_count())?;
     let t0 = Instant::now();
     let n = mesh.vertices;
-    let prepared = prepare(&vae, &mesh.frames, n, &observed).map_err(candle("generate"))?;
+    let prepared = prepare(&vae, &mesh.frames, n, Surface::Mesh(&mesh.triangles), &observed).map_err(candle("generate"))?;
     let latents = generate_latents(&dit, &prepared, args.steps, args.seed).map_err(candle("generate"))?;
     let (root, world) = world_tracks(&vae, &prepared, &latents).map_err(candle("generate"))?;
     let rest: Vec<DVec3> = mesh.rest().iter().map(rigmo_converter::driver::to_dvec).collect();
@@ -576,7 +590,7 @@ pub fn run_eval(args: EvalDitArgs) -> Result<i32, ConvertError> {
         let rest: Vec<DVec3> = case.mesh.rest().iter().map(rigmo_converter::driver::to_dvec).collect();
         // Upper bound: the VAE's own reconstruction with every frame seen.
         let all: Vec<usize> = (0..t).collect();
-        let full = prepare(&vae, &case.mesh.frames, n, &all).map_err(candle("eval"))?;
+        let full = prepare(&vae, &case.mesh.frames, n, Surface::Mesh(&case.mesh.triangles), &all).map_err(candle("eval"))?;
         let (fr, fw) = world_tracks(&vae, &full, &full.latents).map_err(candle("eval"))?;
         let recon_rig = rig_from_tracks(&full, &influences_from_bones(&rest, &full.bones, 4), &fr, &fw, t);
         for (ti, (_, observed, scored)) in task_list.iter().enumerate() {
@@ -585,7 +599,7 @@ pub fn run_eval(args: EvalDitArgs) -> Result<i32, ConvertError> {
                 stats[row][ti][si].l1.push(l1);
                 stats[row][ti][si].l2.push(l2);
             };
-            let prepared = prepare(&vae, &case.mesh.frames, n, observed).map_err(candle("eval"))?;
+            let prepared = prepare(&vae, &case.mesh.frames, n, Surface::Mesh(&case.mesh.triangles), observed).map_err(candle("eval"))?;
             let (root, world) = world_tracks(&vae, &prepared, &prepared.latents).map_err(candle("eval"))?;
             let k = prepared.bones.len();
             let influences = influences_from_bones(&rest, &prepared.bones, 4);

@@ -4,7 +4,7 @@
 
 use crate::commands::progress_bar;
 use clap::Args;
-use rigmo::network::data::{generate_sequence, prepare_window, Rng, Window};
+use rigmo::network::data::{generate_sequence, generate_sequence_at, prepare_window, Rng, Surface, Window};
 use rigmo::network::train::{evaluate, TrainConfig, Trainer};
 use rigmo::network::Config;
 use rigmo_converter::readers::{self, ReadOptions};
@@ -44,6 +44,16 @@ pub struct TrainArgs {
     /// append to the log (--steps is the total, not the number of new steps).
     #[arg(long)]
     pub resume: bool,
+    /// Slowest generated motion, as a fraction of the generator's own clock (at 1 each
+    /// joint makes 0.5-3 cycles per window; 30 fps captures move far less). Each generated
+    /// figure's tempo is drawn log-uniformly in [TEMPO_MIN, 1].
+    #[arg(long, default_value_t = 1.0, value_name = "TEMPO_MIN")]
+    pub tempo_min: f64,
+    /// Frames of a --data window are every s-th frame of the cache, s drawn uniformly in
+    /// 1..=MAX_STRIDE (as far as the cache is long enough), so slow captures also show the
+    /// network larger motion.
+    #[arg(long, default_value_t = 1, value_name = "MAX_STRIDE")]
+    pub max_stride: usize,
     /// Generated validation windows (a fixed seed, never trained on).
     #[arg(long, default_value_t = 16)]
     pub validation: usize,
@@ -138,6 +148,12 @@ pub fn run(args: TrainArgs) -> Result<i32, ConvertError> {
     if args.steps == 0 || args.batch == 0 {
         return Err(bad("steps", "steps and batch must be at least 1".into()));
     }
+    if !(args.tempo_min > 0.0 && args.tempo_min <= 1.0) {
+        return Err(bad("tempo-min", format!("{}: must be in (0, 1]", args.tempo_min)));
+    }
+    if args.max_stride == 0 {
+        return Err(bad("max-stride", "must be at least 1".into()));
+    }
     let caches = read_caches(&args.data, cfg.frames)?;
     let tcfg = TrainConfig {
         steps: args.steps,
@@ -164,24 +180,55 @@ pub fn run(args: TrainArgs) -> Result<i32, ConvertError> {
     let mut rng = Rng::new(args.seed.wrapping_add(first_step as u64));
     let mut val_rng = Rng::new(args.seed.wrapping_add(1_000_003));
     let validation: Vec<Window> = (0..args.validation)
-        .map(|_| prepare_window(&generate_sequence(&mut val_rng, cfg.points, cfg.frames), cfg.points, &cfg).0)
+        .map(|_| {
+            prepare_window(
+                &generate_sequence(&mut val_rng, cfg.points, cfg.frames),
+                cfg.points,
+                Surface::Points,
+                &cfg,
+            )
+            .0
+        })
         .collect();
-    let sample = |rng: &mut Rng| -> Window {
-        if !caches.is_empty() && rng.uniform() < 0.5 {
-            let m = &caches[(rng.uniform() * caches.len() as f64) as usize % caches.len()];
-            let start = (rng.uniform() * (m.frame_count() - cfg.frames + 1) as f64) as usize;
-            let n = m.vertices;
-            let frames = &m.frames[start * n..(start + cfg.frames) * n];
-            let (mut w, _, _) = prepare_window(frames, n, &cfg);
-            if w.points < cfg.points {
-                // Smaller meshes: top up with generated points would change the figure, so
-                // such windows are replaced by a generated one.
-                w = prepare_window(&generate_sequence(rng, cfg.points, cfg.frames), cfg.points, &cfg).0;
-            }
-            w
+    let generated = |rng: &mut Rng| -> Window {
+        // Log-uniform, so slow and fast motion are equally represented; at 1 nothing is
+        // drawn, so runs from before the option reproduce.
+        let tempo = if args.tempo_min < 1.0 {
+            args.tempo_min.powf(rng.uniform())
         } else {
-            prepare_window(&generate_sequence(rng, cfg.points, cfg.frames), cfg.points, &cfg).0
+            1.0
+        };
+        prepare_window(
+            &generate_sequence_at(rng, cfg.points, cfg.frames, tempo),
+            cfg.points,
+            Surface::Points,
+            &cfg,
+        )
+        .0
+    };
+    let sample = |rng: &mut Rng| -> Window {
+        if caches.is_empty() || rng.uniform() >= 0.5 {
+            return generated(rng);
         }
+        let m = &caches[(rng.uniform() * caches.len() as f64) as usize % caches.len()];
+        let n = m.vertices;
+        let longest = ((m.frame_count() - 1) / (cfg.frames - 1)).max(1);
+        let stride = 1 + (rng.uniform() * args.max_stride.min(longest) as f64) as usize;
+        let span = (cfg.frames - 1) * stride + 1;
+        let start = (rng.uniform() * (m.frame_count() - span + 1) as f64) as usize;
+        let frames: Vec<[f32; 3]> = (0..cfg.frames)
+            .flat_map(|f| {
+                let t = start + f * stride;
+                m.frames[t * n..(t + 1) * n].iter().copied()
+            })
+            .collect();
+        let (w, _, _) = prepare_window(&frames, n, Surface::Mesh(&m.triangles), &cfg);
+        if w.points < cfg.points {
+            // A point cloud under the encoder size (meshes are subdivided) would not batch
+            // with the other windows, so a generated figure takes its place.
+            return generated(rng);
+        }
+        w
     };
     let mut log = open_log(&log_path, args.resume)?;
     let cfg_json = serde_json::to_vec_pretty(&cfg).unwrap();

@@ -152,6 +152,53 @@ fn a_folder_with_a_cache_is_that_cache_with_its_meta_fps() {
 }
 
 #[test]
+fn trains_on_caches_at_strides_and_generated_figures_at_tempos() {
+    let d = tmp("network-data");
+    let model = d.join("m.safetensors");
+    let train = |extra: &[&str]| {
+        rigmo()
+            .args([
+                "train",
+                "--config",
+                "tiny",
+                "--frames",
+                "4",
+                "--steps",
+                "4",
+                "--batch",
+                "2",
+                "--validation",
+                "1",
+                "-q",
+            ])
+            .args(["--data", fox().to_str().unwrap()])
+            .args(extra)
+            .arg("--out")
+            .arg(&model)
+            .output()
+            .unwrap()
+    };
+    let o = train(&["--tempo-min", "0.25", "--max-stride", "3"]);
+    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
+    let log = std::fs::read_to_string(d.join("m.log.jsonl")).unwrap();
+    let losses: Vec<f64> = log
+        .lines()
+        .map(|l| serde_json::from_str::<serde_json::Value>(l).unwrap()["mse"].as_f64().unwrap())
+        .collect();
+    assert_eq!(losses.len(), 4);
+    assert!(losses.iter().all(|l| l.is_finite() && *l > 0.0), "{losses:?}");
+    for (flag, value) in [("--tempo-min", "0"), ("--tempo-min", "1.5"), ("--max-stride", "0")] {
+        let o = train(&[flag, value]);
+        assert_eq!(o.status.code(), Some(2), "{flag} {value}");
+        assert!(
+            String::from_utf8_lossy(&o.stderr).contains(&flag[2..]),
+            "{flag}: {}",
+            String::from_utf8_lossy(&o.stderr)
+        );
+    }
+}
+
+#[test]
 fn trains_a_network_and_converts_with_it() {
     let d = tmp("network");
     let model = d.join("m.safetensors");

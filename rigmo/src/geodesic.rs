@@ -85,13 +85,28 @@ impl SurfaceGraph {
     /// `limit` (unreached vertices get +∞).
     pub fn distances_from(&self, source: usize, limit: f64) -> Vec<f64> {
         let mut dist = vec![f64::INFINITY; self.nodes];
+        self.settle_from(source, limit, |n, d| {
+            dist[n as usize] = d;
+            true
+        });
+        self.node_of.iter().map(|&n| dist[n as usize]).collect()
+    }
+
+    /// Dijkstra from `source` vertex: calls `visit(node, distance)` once per node in order
+    /// of distance (ties by node), until the distance passes `limit` or `visit` returns
+    /// false. Callers that need only the nearest few nodes stop early.
+    pub fn settle_from(&self, source: usize, limit: f64, mut visit: impl FnMut(u32, f64) -> bool) {
+        let mut dist = vec![f64::INFINITY; self.nodes];
         let mut heap = BinaryHeap::new();
         let s = self.node_of[source];
         dist[s as usize] = 0.0;
         heap.push(HeapItem(0.0, s));
         while let Some(HeapItem(d, n)) = heap.pop() {
-            if d > dist[n as usize] || d > limit {
+            if d > dist[n as usize] {
                 continue;
+            }
+            if d > limit || !visit(n, d) {
+                return;
             }
             let (lo, hi) = (self.offsets[n as usize] as usize, self.offsets[n as usize + 1] as usize);
             for &(m, len) in &self.neighbours[lo..hi] {
@@ -102,7 +117,6 @@ impl SurfaceGraph {
                 }
             }
         }
-        self.node_of.iter().map(|&n| dist[n as usize]).collect()
     }
 }
 

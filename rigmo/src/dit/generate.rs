@@ -10,7 +10,7 @@ use super::schedule::NoiseSchedule;
 use super::train::{mask_tensor, scale_latents, unscale_latents};
 use crate::gaussian::GaussianBone;
 use crate::math::Rigid;
-use crate::network::data::{batch, prepare_window, Normalization, Rng};
+use crate::network::data::{batch, prepare_window, Normalization, Rng, Surface};
 use crate::network::infer::bones_to_world;
 use crate::network::RigMoVae;
 use candle_core::{Device, Result, Tensor};
@@ -51,10 +51,10 @@ pub struct Prepared {
     pub mask: Vec<bool>,
 }
 
-pub fn prepare(vae: &RigMoVae, frames: &[[f32; 3]], n: usize, observed: &[usize]) -> Result<Prepared> {
+pub fn prepare(vae: &RigMoVae, frames: &[[f32; 3]], n: usize, surface: Surface, observed: &[usize]) -> Result<Prepared> {
     let window = vae.cfg.frames;
     let filled = fill_window(frames, n, observed, window);
-    let (w, norm, _) = prepare_window(&filled, n, &vae.cfg);
+    let (w, norm, _) = prepare_window(&filled, n, surface, &vae.cfg);
     let b = batch(std::slice::from_ref(&w), vae.cfg.neighbors, &Device::Cpu)?;
     let enc = vae.encode(&b)?;
     let weights = enc.weights(4)?;

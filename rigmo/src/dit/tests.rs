@@ -5,7 +5,7 @@ use super::ista::{BlockContext, IstaBlock};
 use super::latents::{encode_windows, latent_scales, stack, LatentWindow};
 use super::train::{losses, mask_tensor, new_dit, sample_mask, scale_latents, DitTrainConfig, DitTrainer};
 use super::*;
-use crate::network::data::{generate_sequence, prepare_window, Rng};
+use crate::network::data::{generate_sequence, prepare_window, Rng, Surface};
 use crate::network::train::new_model;
 use crate::network::{Config, RigMoVae};
 use candle_core::{DType, Device, Tensor};
@@ -19,7 +19,15 @@ fn windows(vae: &RigMoVae, count: usize, seed: u64) -> Vec<LatentWindow> {
     let cfg = &vae.cfg;
     let mut rng = Rng::new(seed);
     let w: Vec<_> = (0..count)
-        .map(|_| prepare_window(&generate_sequence(&mut rng, cfg.points, cfg.frames), cfg.points, cfg).0)
+        .map(|_| {
+            prepare_window(
+                &generate_sequence(&mut rng, cfg.points, cfg.frames),
+                cfg.points,
+                Surface::Points,
+                cfg,
+            )
+            .0
+        })
         .collect();
     encode_windows(vae, &w, 4, &Device::Cpu).unwrap()
 }
@@ -226,12 +234,12 @@ fn world_tracks_reproduce_the_vae_reconstruction_in_world_units() {
         .collect();
     let n = cfg.points;
     let all: Vec<usize> = (0..cfg.frames).collect();
-    let prepared = generate::prepare(&vae, &world, n, &all).unwrap();
+    let prepared = generate::prepare(&vae, &world, n, Surface::Points, &all).unwrap();
     let (root, tracks) = generate::world_tracks(&vae, &prepared, &prepared.latents).unwrap();
     let k = prepared.bones.len();
     assert_eq!((root.len(), tracks.len()), (cfg.frames, cfg.frames * k));
     // The VAE's own reconstruction of the same window, in its normalised coordinates.
-    let (w, norm, _) = prepare_window(&world, n, cfg);
+    let (w, norm, _) = prepare_window(&world, n, Surface::Points, cfg);
     let out = vae
         .forward(&batch(std::slice::from_ref(&w), cfg.neighbors, &dev).unwrap(), None, true)
         .unwrap();

@@ -1,6 +1,6 @@
 //! Network inputs: normalised windows (frame 0's bounding box centred and scaled into the
-//! unit cube, as the paper does), farthest point sampling to the encoder size, k-nearest
-//! neighbour tables, bone anchors, batching into tensors; and the procedural training data
+//! unit cube, as the paper does), subdivision of small meshes and farthest point sampling
+//! to the encoder size, neighbour tables (along the surface for meshes, `resample.rs`), bone anchors, batching into tensors; and the procedural training data
 //! (random articulated capsule figures with smooth skinning, joint and root motion, and a
 //! little non-rigid wobble).
 
@@ -89,10 +89,33 @@ pub fn nearest_neighbors(points: &[[f32; 3]], slots: usize) -> Vec<u32> {
     out
 }
 
-/// Prepares a window from [T, N_full, 3] positions: normalisation from frame 0, farthest
-/// point sampling to `cfg.points`, neighbours and `cfg.bones` anchors. Returns the window,
-/// the normalisation and the indices of the sampled points in the input.
-pub fn prepare_window(frames: &[[f32; 3]], n_full: usize, cfg: &Config) -> (Window, Normalization, Vec<u32>) {
+/// What connects a window's points, which decides the encoder's neighbourhoods.
+#[derive(Clone, Copy, Debug)]
+pub enum Surface<'a> {
+    /// Unconnected points (the generated figures): nearest neighbours in 3D.
+    Points,
+    /// The input's triangles: meshes under the encoder size are subdivided first, and
+    /// neighbours are nearest along the surface (paper §4). No triangles means `Points`.
+    Mesh(&'a [[u32; 3]]),
+}
+
+/// Prepares a window from [T, N_full, 3] positions: normalisation from frame 0, (for a
+/// small mesh) subdivision, farthest point sampling to `cfg.points`, neighbours and
+/// `cfg.bones` anchors. Returns the window, the normalisation and the indices of the
+/// sampled points in the (possibly subdivided) input.
+pub fn prepare_window(frames: &[[f32; 3]], n_full: usize, surface: Surface, cfg: &Config) -> (Window, Normalization, Vec<u32>) {
+    let triangles = match surface {
+        Surface::Mesh(t) if !t.is_empty() => Some(t),
+        _ => None,
+    };
+    let subdivided;
+    let (frames, n_full, triangles) = match triangles {
+        Some(t) if n_full < cfg.points => {
+            subdivided = super::resample::subdivide_until(frames, n_full, t, cfg.points);
+            (&subdivided.0[..], subdivided.1, Some(&subdivided.2[..]))
+        }
+        _ => (frames, n_full, triangles),
+    };
     let t = frames.len() / n_full;
     let norm = Normalization::of(&frames[..n_full]);
     let rest: Vec<[f32; 3]> = frames[..n_full].iter().map(|p| norm.apply(*p)).collect();
@@ -103,7 +126,10 @@ pub fn prepare_window(frames: &[[f32; 3]], n_full: usize, cfg: &Config) -> (Wind
         out.extend(picked.iter().map(|&i| norm.apply(frames[f * n_full + i as usize])));
     }
     let sampled_rest = &out[..n];
-    let neighbors = nearest_neighbors(sampled_rest, cfg.neighbors);
+    let neighbors = match triangles {
+        Some(tris) => super::resample::geodesic_neighbors(&rest, tris, &picked, cfg.neighbors),
+        None => nearest_neighbors(sampled_rest, cfg.neighbors),
+    };
     let anchors = farthest_points(sampled_rest, cfg.bones.min(n));
     (
         Window {

@@ -2,7 +2,7 @@
 //! coordinates, and the full-resolution skinning weights they give (the same Gaussian
 //! weights, top-4 and renormalisation code the solver uses).
 
-use super::data::{batch, prepare_window, Normalization};
+use super::data::{batch, prepare_window, Normalization, Surface};
 use super::train::new_model;
 use super::{Config, RigMoVae};
 use crate::gaussian::{gaussian_weights, GaussianBone};
@@ -47,11 +47,12 @@ fn window_frames(frames: &[[f32; 3]], n: usize, want: usize) -> Vec<[f32; 3]> {
     out
 }
 
-/// Gaussian bones for the sequence [T, N, 3] (first frame = rest), in its coordinates.
-pub fn predict_bones(model: &RigMoVae, frames: &[[f32; 3]], n: usize) -> Result<Vec<GaussianBone>, RigError> {
+/// Gaussian bones for the sequence [T, N, 3] (first frame = rest) with its `triangles`
+/// (empty for a point cloud), in the sequence's coordinates.
+pub fn predict_bones(model: &RigMoVae, frames: &[[f32; 3]], n: usize, triangles: &[[u32; 3]]) -> Result<Vec<GaussianBone>, RigError> {
     let cfg = &model.cfg;
     let window = window_frames(frames, n, cfg.frames);
-    let (w, norm, _) = prepare_window(&window, n, cfg);
+    let (w, norm, _) = prepare_window(&window, n, Surface::Mesh(triangles), cfg);
     let b = batch(std::slice::from_ref(&w), cfg.neighbors, &Device::Cpu).map_err(candle_err)?;
     let out = model.forward(&b, None, true).map_err(candle_err)?;
     bones_to_world(&out.centers, &out.scales, &out.quats, &norm).map_err(candle_err)
@@ -82,7 +83,7 @@ pub fn influences_from_bones(rest: &[DVec3], bones: &[GaussianBone], max_influen
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::network::train::{TrainConfig, Trainer};
+    use crate::network::train::{new_model, TrainConfig, Trainer};
 
     #[test]
     fn saved_weights_load_back_and_predict_bones_in_world_units() {
@@ -96,7 +97,7 @@ mod tests {
         let path = std::env::temp_dir().join(format!("rigmo-net-{}.safetensors", std::process::id()));
         tr.save_ema(&path).unwrap();
         let model = load(&path, &cfg).unwrap();
-        let bones = predict_bones(&model, &world, 80).unwrap();
+        let bones = predict_bones(&model, &world, 80, &[]).unwrap();
         assert_eq!(bones.len(), cfg.bones);
         let (lo, hi) = crate::metrics::bbox(
             &world[..80]
@@ -115,5 +116,30 @@ mod tests {
         // A file for another configuration is refused.
         assert!(load(&path, &Config::cpu()).is_err());
         std::fs::remove_file(&path).unwrap();
+    }
+
+    #[test]
+    fn a_mesh_under_the_encoder_size_is_subdivided_to_a_full_set_of_bones() {
+        let cfg = Config::tiny();
+        let (model, _) = new_model(&cfg, 0, &Device::Cpu).unwrap();
+        // One triangle bending over three frames: fewer vertices than bones.
+        let frames: Vec<[f32; 3]> = (0..3)
+            .flat_map(|t| [[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.1 * t as f32]])
+            .collect();
+        assert!(cfg.bones > 3);
+        let with_mesh = predict_bones(&model, &frames, 3, &[[0, 1, 2]]).unwrap();
+        assert_eq!(with_mesh.len(), cfg.bones);
+        // Subdivided points stay on the triangle, and so do the bone centres (FPS anchors
+        // plus offsets) roughly: inside its bounding box grown by its size.
+        for b in &with_mesh {
+            assert!(
+                b.center.cmpge(DVec3::splat(-1.0)).all() && b.center.cmple(DVec3::splat(2.0)).all(),
+                "{:?}",
+                b.center
+            );
+        }
+        // As a point cloud there is nothing to subdivide: one bone per point.
+        let cloud = predict_bones(&model, &frames, 3, &[]).unwrap();
+        assert_eq!(cloud.len(), 3);
     }
 }

@@ -7,10 +7,14 @@
 //!
 //! Deviations from the paper, and why (the authors' code notes are in
 //! ../shared/paper/authors-code-notes.md):
-//! - Neighbourhoods are the k nearest points in 3D of the (farthest-point-sampled) encoder
-//!   points, not mesh 1-rings: after sampling there is no mesh left to walk.
-//! - Inputs with fewer points than the encoder size are used as they are (attention is
-//!   local or through bone tokens, so any N works) instead of subdivided.
+//! - Neighbourhoods of the (farthest-point-sampled) encoder points are the k sampled points
+//!   nearest along the full-resolution mesh's edges (`resample.rs`), not 1-rings: after
+//!   sampling there is no mesh left to walk, and the paper's "geodesic neighbourhood
+//!   preservation" asks for surface distance. Generated training figures are point clouds
+//!   and use 3D distance; so does any input without triangles.
+//! - Meshes under the encoder size are midpoint-subdivided until they reach it, as the
+//!   paper does; point clouds that small are used as they are (attention is local or
+//!   through bone tokens, so any N works).
 //! - Bone tokens are picked by farthest point sampling over frame-0 xyz (the paper's
 //!   description), not over features (the authors' code), so bones do not move with the
 //!   window's features.
@@ -22,6 +26,7 @@ pub mod decoder;
 pub mod infer;
 pub mod layers;
 pub mod motion_branch;
+pub mod resample;
 pub mod rig_branch;
 pub mod skinning_layer;
 pub mod train;

@@ -261,7 +261,7 @@ pub fn evaluate(model: &RigMoVae, windows: &[Window], device: &Device) -> Result
 
 #[cfg(test)]
 mod tests {
-    use super::super::data::{generate_sequence, prepare_window};
+    use super::super::data::{generate_sequence, prepare_window, Surface};
     use super::*;
 
     const GOLDEN_KL: f32 = 0.955_994_8;
@@ -271,7 +271,7 @@ mod tests {
         (0..count)
             .map(|_| {
                 let frames = generate_sequence(&mut rng, cfg.points, cfg.frames);
-                prepare_window(&frames, cfg.points, cfg).0
+                prepare_window(&frames, cfg.points, Surface::Points, cfg).0
             })
             .collect()
     }
