@@ -64,7 +64,7 @@ pub fn convert_with(
         None => rigmo::solve(&seq, &opts.solver, progress).map_err(rig_err)?,
         Some(model) => {
             let bones = rigmo::network::infer::predict_bones(model, &mesh.frames, mesh.vertices, &mesh.triangles).map_err(rig_err)?;
-            let influences = rigmo::network::infer::influences_from_bones(&rest, &bones, opts.solver.max_influences);
+            let influences = rigmo::network::infer::influences_on_surface(&rest, &mesh.triangles, &bones, opts.solver.max_influences);
             rigmo::solve_from_influences(&seq, &opts.solver, influences, bones.len(), progress).map_err(rig_err)?
         }
     };

@@ -3,9 +3,14 @@
 Usage: python tools/network_eval.py RIGMO MODEL.safetensors SEQUENCE_DIR...
 For each sequence: the solver from clustering (the default), from the network's bones, and
 the network's bones with no refinement (--iterations 0: its top-4 Gaussian weights with
-closed-form transforms). Prints a Markdown table from rigmo's own reports: E_RMS, solver
-iterations and seconds, and Chamfer L1 in the unit cube of the first frame (the paper's
-normalisation).
+closed-form transforms). Prints two Markdown tables from rigmo's own reports.
+
+1. Final figures: E_RMS, solver iterations and seconds, and Chamfer L1 in the unit cube of
+   the first frame (the paper's normalisation).
+2. Time to the same error: the target is the worse of the two final E_RMS (both runs reach
+   it). Each run's E_RMS history gives the iterations it needs to get there, and the solve
+   is re-run with exactly that many iterations to time it (initialisation included). The
+   ratio is cluster seconds / network seconds: above 1, the network start is faster.
 """
 
 import json
@@ -20,22 +25,47 @@ def run(rigmo, seq, extra, tmp):
     rep = os.path.join(tmp, "r.json")
     subprocess.run([rigmo, "convert", os.path.join(seq, "anim.pc2"), "--fps", str(meta.get("fps", 30)), "-q",
                     "-o", os.path.join(tmp, "x.glb"), "--report", rep] + extra, check=True, stdout=subprocess.DEVNULL)
-    r = json.load(open(rep))
+    return json.load(open(rep))
+
+
+def summary(r):
     return r["metrics"]["e_rms"], r["solver"]["iterations"], r["seconds"]["solve"], r["metrics"]["chamfer_l1"]
+
+
+def iterations_to(history, target):
+    """First iteration whose E_RMS is at most `target` (0 = the initialisation itself)."""
+    for i, e in enumerate(history):
+        if e <= target:
+            return i
+    return len(history) - 1
 
 
 def main():
     rigmo, model, seqs = sys.argv[1], sys.argv[2], sys.argv[3:]
     net = ["--init", "network", "--model", model]
-    print("| sequence | cluster E_RMS | iters | solve s | CD-L1 | network E_RMS | iters | solve s | CD-L1 | network bones only (--iterations 0) E_RMS | CD-L1 |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    final = []
+    same = []
     with tempfile.TemporaryDirectory() as tmp:
         for s in seqs:
-            c = run(rigmo, s, [], tmp)
-            n = run(rigmo, s, net, tmp)
-            z = run(rigmo, s, net + ["--iterations", "0"], tmp)
             name = os.path.basename(os.path.normpath(s))
-            print(f"| {name} | {c[0]:.4f} | {c[1]} | {c[2]:.2f} | {c[3]:.2e} | {n[0]:.4f} | {n[1]} | {n[2]:.2f} | {n[3]:.2e} | {z[0]:.3f} | {z[3]:.2e} |")
+            rc, rn = run(rigmo, s, [], tmp), run(rigmo, s, net, tmp)
+            c, n = summary(rc), summary(rn)
+            z = summary(run(rigmo, s, net + ["--iterations", "0"], tmp))
+            final.append(f"| {name} | {c[0]:.4f} | {c[1]} | {c[2]:.2f} | {c[3]:.2e} | {n[0]:.4f} | {n[1]} | {n[2]:.2f} | {n[3]:.2e} | {z[0]:.3f} | {z[3]:.2e} |")
+            # The reports round nothing, so the comparison is on the same numbers rigmo printed.
+            target = max(rc["metrics"]["e_rms"], rn["metrics"]["e_rms"])
+            ic = iterations_to(rc["solver"]["e_rms_history"], target)
+            inn = iterations_to(rn["solver"]["e_rms_history"], target)
+            tc = summary(run(rigmo, s, ["--iterations", str(ic)], tmp))[2]
+            tn = summary(run(rigmo, s, net + ["--iterations", str(inn)], tmp))[2]
+            same.append(f"| {name} | {target:.4f} | {ic} | {tc:.2f} | {inn} | {tn:.2f} | {tc / max(tn, 1e-9):.2f} |")
+    print("| sequence | cluster E_RMS | iters | solve s | CD-L1 | network E_RMS | iters | solve s | CD-L1 | network bones only (--iterations 0) E_RMS | CD-L1 |")
+    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("\n".join(final))
+    print()
+    print("| sequence | target E_RMS | cluster iters | cluster s | network iters | network s | cluster s / network s |")
+    print("|---|---|---|---|---|---|---|")
+    print("\n".join(same))
 
 
 if __name__ == "__main__":

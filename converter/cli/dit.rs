@@ -128,33 +128,32 @@ pub struct TrainDitArgs {
 /// The seed validation windows are drawn with, far from any training seed.
 const VALIDATION_SEED: u64 = 0x7a11_da7e;
 
-/// `per_cache` windows at random starts of every cache under `dirs` with at least the
-/// VAE's point count (smaller meshes would not batch with the generated windows).
+/// `per_cache` windows at random starts of every cache under `dirs`. Meshes under the
+/// VAE's point count are subdivided; a point cloud that small would not batch with the
+/// generated windows, so it is skipped.
 fn read_cache_windows(dirs: &[PathBuf], vae: &RigMoVae, rng: &mut Rng, per_cache: usize) -> Result<Vec<Window>, ConvertError> {
     let cfg = &vae.cfg;
     let mut out = Vec::new();
     for mesh in crate::train::read_caches(dirs, cfg.frames)? {
-        if mesh.vertices < cfg.points {
-            tracing::warn!(
-                "{}: {} vertices, fewer than {}; skipped",
-                mesh.source.path.display(),
-                mesh.vertices,
-                cfg.points
-            );
-            continue;
-        }
         let n = mesh.vertices;
         for _ in 0..per_cache {
             let start = (rng.uniform() * (mesh.frame_count() - cfg.frames + 1) as f64) as usize;
-            out.push(
-                prepare_window(
-                    &mesh.frames[start * n..(start + cfg.frames) * n],
-                    n,
-                    Surface::Mesh(&mesh.triangles),
-                    cfg,
-                )
-                .0,
-            );
+            let w = prepare_window(
+                &mesh.frames[start * n..(start + cfg.frames) * n],
+                n,
+                Surface::Mesh(&mesh.triangles),
+                cfg,
+            )
+            .0;
+            if w.points < cfg.points {
+                tracing::warn!(
+                    "{}: {n} vertices and no triangles to subdivide, fewer than {}; skipped",
+                    mesh.source.path.display(),
+                    cfg.points
+                );
+                break;
+            }
+            out.push(w);
         }
     }
     Ok(out)

@@ -74,10 +74,30 @@ pub fn bones_to_world(centers: &Tensor, scales: &Tensor, quats: &Tensor, norm: &
         .collect())
 }
 
-/// Full-resolution top-`max_influences` weights from predicted bones.
+/// Full-resolution top-`max_influences` weights from predicted bones: the Gaussian weights
+/// as the VAE's skinning layer computes them.
 pub fn influences_from_bones(rest: &[DVec3], bones: &[GaussianBone], max_influences: usize) -> Vec<Influences> {
     let dense = gaussian_weights(rest, bones);
     resize_influences(&dense, bones.len(), max_influences)
+}
+
+/// As [`influences_from_bones`], with the paper's geodesic refinement on a mesh (§3.1.3):
+/// a bone whose anchor is farther than τ along the surface loses its weight, so a hand's
+/// bone does not pull a thigh it rests on. Without triangles, the plain Gaussian weights.
+pub fn influences_on_surface(rest: &[DVec3], triangles: &[[u32; 3]], bones: &[GaussianBone], max_influences: usize) -> Vec<Influences> {
+    if triangles.is_empty() {
+        return influences_from_bones(rest, bones, max_influences);
+    }
+    let (lo, hi) = crate::metrics::bbox(rest);
+    let diagonal = (hi - lo).length();
+    let graph = crate::geodesic::SurfaceGraph::new(rest, triangles, 1e-7 * diagonal);
+    crate::geodesic::rig_weights(
+        &graph,
+        rest,
+        bones,
+        crate::geodesic::DEFAULT_TAU_FRACTION * diagonal,
+        max_influences,
+    )
 }
 
 #[cfg(test)]
@@ -116,6 +136,39 @@ mod tests {
         // A file for another configuration is refused.
         assert!(load(&path, &Config::cpu()).is_err());
         std::fs::remove_file(&path).unwrap();
+    }
+
+    #[test]
+    fn weights_on_a_surface_do_not_cross_gaps() {
+        // Two parallel unit squares 0.1 apart, unconnected, and one wide bone on each.
+        let mut rest = Vec::new();
+        for z in [0.0, 0.1] {
+            rest.extend([
+                DVec3::new(0.0, 0.0, z),
+                DVec3::new(1.0, 0.0, z),
+                DVec3::new(1.0, 1.0, z),
+                DVec3::new(0.0, 1.0, z),
+            ]);
+        }
+        let tris = [[0, 1, 2], [0, 2, 3], [4, 5, 6], [4, 6, 7]];
+        let bone = |z: f64| GaussianBone {
+            center: DVec3::new(0.5, 0.5, z),
+            scale: DVec3::splat(2.0),
+            rotation: DQuat::IDENTITY,
+        };
+        let bones = [bone(0.0), bone(0.1)];
+        let weight_on = |inf: &Influences, k: u32| inf.iter().filter(|(j, _)| *j == k).map(|(_, w)| w).sum::<f64>();
+        let plain = influences_from_bones(&rest, &bones, 4);
+        assert!(
+            plain.iter().all(|inf| weight_on(inf, 0) > 0.3 && weight_on(inf, 1) > 0.3),
+            "{plain:?}"
+        );
+        let surface = influences_on_surface(&rest, &tris, &bones, 4);
+        for (i, inf) in surface.iter().enumerate() {
+            let own = if i < 4 { 0 } else { 1 };
+            assert!((weight_on(inf, own) - 1.0).abs() < 1e-9, "vertex {i}: {inf:?}");
+        }
+        assert_eq!(influences_on_surface(&rest, &[], &bones, 4), plain);
     }
 
     #[test]
