@@ -25,6 +25,18 @@ impl Default for ConvertOptions {
     }
 }
 
+/// How the RigMo network's bones start the solver.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum NetworkStart {
+    /// Each vertex's strongest bone gives a partition, which motion-aware clustering
+    /// refines (Lloyd moves, splits where parts emptied) before the solver: the network
+    /// proposes where parts are, the motion decides their borders.
+    Partition,
+    /// The network's top-4 Gaussian weights themselves (geodesically refined) are the
+    /// solver's starting weights; with no iterations this is the feed-forward rig.
+    Weights,
+}
+
 pub struct Converted {
     /// [N] rest positions in f64, the bind pose writers use.
     pub rest: Vec<DVec3>,
@@ -49,7 +61,7 @@ pub fn convert(mesh: &AnimatedMesh, opts: &ConvertOptions, progress: &mut dyn Fn
 pub fn convert_with(
     mesh: &AnimatedMesh,
     opts: &ConvertOptions,
-    network: Option<&rigmo::network::RigMoVae>,
+    network: Option<(&rigmo::network::RigMoVae, NetworkStart)>,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<Converted, ConvertError> {
     mesh.validate()?;
@@ -62,10 +74,18 @@ pub fn convert_with(
     let started = Instant::now();
     let (rig, solve) = match network {
         None => rigmo::solve(&seq, &opts.solver, progress).map_err(rig_err)?,
-        Some(model) => {
+        Some((model, start)) => {
             let bones = rigmo::network::infer::predict_bones(model, &mesh.frames, mesh.vertices, &mesh.triangles).map_err(rig_err)?;
             let influences = rigmo::network::infer::influences_on_surface(&rest, &mesh.triangles, &bones, opts.solver.max_influences);
-            rigmo::solve_from_influences(&seq, &opts.solver, influences, bones.len(), progress).map_err(rig_err)?
+            match start {
+                NetworkStart::Weights => {
+                    rigmo::solve_from_influences(&seq, &opts.solver, influences, bones.len(), progress).map_err(rig_err)?
+                }
+                NetworkStart::Partition => {
+                    let labels = influences.iter().map(rigmo::skinning::strongest_bone).collect();
+                    rigmo::solver::solve_from_labels(&seq, &opts.solver, labels, bones.len(), progress).map_err(rig_err)?
+                }
+            }
         }
     };
     let seconds_solve = started.elapsed().as_secs_f64();

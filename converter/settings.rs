@@ -25,8 +25,9 @@ pub struct Settings {
     pub jobs: Option<usize>,
     /// Write KHR_mesh_quantization positions/normals and quantised rotations in glTF.
     pub quantize: bool,
-    /// Solver initialisation: "cluster" (motion-aware clustering) or "network" (the RigMo
-    /// network's Gaussian bones; needs `model`).
+    /// Solver initialisation: "cluster" (motion-aware clustering), "network" (the RigMo
+    /// network's bones as a partition that clustering refines) or "network-weights" (its
+    /// Gaussian weights as the solver's start); both network ones need `model`.
     pub init: String,
     /// Trained network weights (`rigmo train --out`), with their `.json` config beside them.
     pub model: Option<std::path::PathBuf>,
@@ -94,19 +95,28 @@ impl Settings {
         }
         match self.init.as_str() {
             "cluster" => {}
-            "network" if self.model.is_some() => {}
-            "network" => {
+            "network" | "network-weights" if self.model.is_some() => {}
+            "network" | "network-weights" => {
                 return Err(bad(
                     "init",
                     "network initialisation needs --model FILE.safetensors (from `rigmo train`)".into(),
                 ))
             }
-            other => return Err(bad("init", format!("'{other}': use cluster or network"))),
+            other => return Err(bad("init", format!("'{other}': use cluster, network or network-weights"))),
         }
         if self.jobs == Some(0) {
             return Err(bad("jobs", "must be at least 1".into()));
         }
         Ok(())
+    }
+
+    /// How the network starts the solver, for the network initialisations.
+    pub fn network_start(&self) -> Option<crate::driver::NetworkStart> {
+        match self.init.as_str() {
+            "network" => Some(crate::driver::NetworkStart::Partition),
+            "network-weights" => Some(crate::driver::NetworkStart::Weights),
+            _ => None,
+        }
     }
 
     pub fn convert_options(&self) -> ConvertOptions {

@@ -1,14 +1,16 @@
 """Network initialisation vs clustering initialisation on sequence folders.
 
 Usage: python tools/network_eval.py RIGMO MODEL.safetensors SEQUENCE_DIR...
-For each sequence: the solver from clustering (the default), from the network's bones, and
-the network's bones with no refinement (--iterations 0: its top-4 Gaussian weights with
-closed-form transforms). Prints two Markdown tables from rigmo's own reports.
+For each sequence: the solver from clustering (the default), from the network's bones as a
+partition that clustering refines (--init network), from the network's weights
+(--init network-weights), and the network's rig with no refinement (network-weights with
+--iterations 0: its top-4 Gaussian weights with closed-form transforms). Prints two
+Markdown tables from rigmo's own reports.
 
 1. Final figures: E_RMS, solver iterations and seconds, and Chamfer L1 in the unit cube of
    the first frame (the paper's normalisation).
-2. Time to the same error: the target is the worse of the two final E_RMS (both runs reach
-   it). Each run's E_RMS history gives the iterations it needs to get there, and the solve
+2. Time to the same error, clustering vs --init network: the target is the worse of the
+   two final E_RMS (both runs reach it). Each run's E_RMS history gives the iterations it needs to get there, and the solve
    is re-run with exactly that many iterations to time it (initialisation included). The
    ratio is cluster seconds / network seconds: above 1, the network start is faster.
 """
@@ -43,6 +45,7 @@ def iterations_to(history, target):
 def main():
     rigmo, model, seqs = sys.argv[1], sys.argv[2], sys.argv[3:]
     net = ["--init", "network", "--model", model]
+    netw = ["--init", "network-weights", "--model", model]
     final = []
     same = []
     with tempfile.TemporaryDirectory() as tmp:
@@ -50,8 +53,10 @@ def main():
             name = os.path.basename(os.path.normpath(s))
             rc, rn = run(rigmo, s, [], tmp), run(rigmo, s, net, tmp)
             c, n = summary(rc), summary(rn)
-            z = summary(run(rigmo, s, net + ["--iterations", "0"], tmp))
-            final.append(f"| {name} | {c[0]:.4f} | {c[1]} | {c[2]:.2f} | {c[3]:.2e} | {n[0]:.4f} | {n[1]} | {n[2]:.2f} | {n[3]:.2e} | {z[0]:.3f} | {z[3]:.2e} |")
+            w = summary(run(rigmo, s, netw, tmp))
+            z = summary(run(rigmo, s, netw + ["--iterations", "0"], tmp))
+            final.append(f"| {name} | {c[0]:.4f} | {c[2]:.2f} | {c[3]:.2e} | {n[0]:.4f} | {n[2]:.2f} | {n[3]:.2e} "
+                         f"| {w[0]:.4f} | {w[2]:.2f} | {z[0]:.3f} | {z[3]:.2e} |")
             # The reports round nothing, so the comparison is on the same numbers rigmo printed.
             target = max(rc["metrics"]["e_rms"], rn["metrics"]["e_rms"])
             ic = iterations_to(rc["solver"]["e_rms_history"], target)
@@ -59,7 +64,8 @@ def main():
             tc = summary(run(rigmo, s, ["--iterations", str(ic)], tmp))[2]
             tn = summary(run(rigmo, s, net + ["--iterations", str(inn)], tmp))[2]
             same.append(f"| {name} | {target:.4f} | {ic} | {tc:.2f} | {inn} | {tn:.2f} | {tc / max(tn, 1e-9):.2f} |")
-    print("| sequence | cluster E_RMS | iters | solve s | CD-L1 | network E_RMS | iters | solve s | CD-L1 | network bones only (--iterations 0) E_RMS | CD-L1 |")
+    print("| sequence | cluster E_RMS | solve s | CD-L1 | network E_RMS | solve s | CD-L1 "
+          "| network-weights E_RMS | solve s | feed-forward (network-weights, 0 iterations) E_RMS | CD-L1 |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     print("\n".join(final))
     print()

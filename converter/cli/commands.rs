@@ -185,9 +185,12 @@ pub struct SettingsArgs {
     /// keys; adds less than 0.02 to E_RMS (0.005 at most on the golden cases).
     #[arg(long)]
     pub quantize: bool,
-    /// Solver initialisation: cluster (motion-aware clustering) or network (the RigMo
-    /// network's Gaussian bones from --model, refined by the solver). [default: cluster]
-    #[arg(long, value_parser = ["cluster", "network"])]
+    /// Solver initialisation: cluster (motion-aware clustering); network (the RigMo
+    /// network's bones from --model split the mesh into parts, which motion-aware
+    /// clustering and then the solver refine); network-weights (the network's top-4
+    /// Gaussian weights start the solver; with --iterations 0, the feed-forward rig).
+    /// [default: cluster]
+    #[arg(long, value_parser = ["cluster", "network", "network-weights"])]
     pub init: Option<String>,
     /// Trained RigMo network weights (from `rigmo train`; MODEL.json beside them).
     #[arg(long, value_name = "MODEL.safetensors")]
@@ -596,7 +599,7 @@ pub(crate) fn is_batch(input: &Path) -> bool {
 /// covers.
 pub(crate) fn input_files(input: &Path, read_opts: &ReadOptions, settings: &Settings) -> Result<Vec<PathBuf>, ConvertError> {
     let mut files = readers::dependencies(input, read_opts)?;
-    if let (Some(model), "network") = (&settings.model, settings.init.as_str()) {
+    if let (Some(model), Some(_)) = (&settings.model, settings.network_start()) {
         files.push(model.clone());
         files.push(model.with_extension("json"));
     }
@@ -655,11 +658,16 @@ pub(crate) fn convert_asset(
     for w in &mesh.source.warnings {
         tracing::warn!("{}: {w}", mesh.source.path.display());
     }
-    let network = match settings.init.as_str() {
-        "network" => Some(load_network(settings.model.as_deref().expect("checked by Settings::check"))?),
-        _ => None,
+    let network = match settings.network_start() {
+        Some(start) => Some((load_network(settings.model.as_deref().expect("checked by Settings::check"))?, start)),
+        None => None,
     };
-    let converted = rigmo_converter::driver::convert_with(&mesh, &settings.convert_options(), network.as_ref(), progress)?;
+    let converted = rigmo_converter::driver::convert_with(
+        &mesh,
+        &settings.convert_options(),
+        network.as_ref().map(|(model, start)| (model, *start)),
+        progress,
+    )?;
     let t1 = Instant::now();
     let gltf_opts = GltfOptions {
         weights: settings.weights,

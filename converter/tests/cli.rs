@@ -243,24 +243,40 @@ fn trains_a_network_and_converts_with_it() {
         .collect();
     assert_eq!(steps, [1, 2, 3, 4, 5]);
     let out = d.join("n.glb");
-    let o = rigmo()
-        .args(["convert", fox().to_str().unwrap(), "-q", "--init", "network", "--model"])
-        .arg(&model)
-        .arg("-o")
-        .arg(&out)
-        .arg("--report")
-        .arg(d.join("r.json"))
-        .output()
-        .unwrap();
-    assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
-    let r: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("r.json")).unwrap()).unwrap();
-    assert_eq!(r["settings"]["init"], "network");
+    let convert = |init: &str, extra: &[&str]| -> serde_json::Value {
+        let o = rigmo()
+            .args(["convert", fox().to_str().unwrap(), "-q", "--init", init, "--model"])
+            .arg(&model)
+            .args(extra)
+            .arg("-o")
+            .arg(&out)
+            .arg("--report")
+            .arg(d.join("r.json"))
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{init}: {}", String::from_utf8_lossy(&o.stderr));
+        let r: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("r.json")).unwrap()).unwrap();
+        assert_eq!(r["settings"]["init"], init);
+        r
+    };
+    let r = convert("network", &[]);
     assert!(r["metrics"]["e_rms"].as_f64().unwrap() < 1.0, "{}", r["metrics"]);
-    // --init network without a model, or with a file that is not one, is refused clearly.
-    assert_eq!(
-        exit_code(&["convert", fox().to_str().unwrap(), "--init", "network", "-o", out.to_str().unwrap()]),
-        2
-    );
+    let r = convert("network-weights", &[]);
+    assert!(r["metrics"]["e_rms"].as_f64().unwrap() < 1.0, "{}", r["metrics"]);
+    // With no iterations the two starts differ: the partition has been refined by the
+    // motion, the weights are the untrained network's as they are.
+    let partition = convert("network", &["--iterations", "0"])["metrics"]["e_rms"].as_f64().unwrap();
+    let weights = convert("network-weights", &["--iterations", "0"])["metrics"]["e_rms"]
+        .as_f64()
+        .unwrap();
+    assert!(partition < weights, "partition {partition} vs weights {weights}");
+    // A network initialisation without a model, or with a file that is not one, is refused clearly.
+    for init in ["network", "network-weights"] {
+        assert_eq!(
+            exit_code(&["convert", fox().to_str().unwrap(), "--init", init, "-o", out.to_str().unwrap()]),
+            2
+        );
+    }
     let bogus = d.join("bogus.safetensors");
     std::fs::write(&bogus, b"not weights").unwrap();
     std::fs::copy(d.join("m.json"), d.join("bogus.json")).unwrap();

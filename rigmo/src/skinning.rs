@@ -15,6 +15,11 @@ pub struct Influences {
     pub weights: [f64; MAX_INFLUENCES],
 }
 
+/// The bone with the largest weight (of equal ones, the later slot; bone 0 for none).
+pub fn strongest_bone(influences: &Influences) -> u32 {
+    influences.iter().max_by(|a, b| a.1.total_cmp(&b.1)).map_or(0, |(b, _)| b)
+}
+
 impl Influences {
     pub fn one_hot(bone: u32) -> Self {
         let mut inf = Influences::default();

@@ -12,25 +12,32 @@ const LLOYD_ITERATIONS: usize = 12;
 
 /// Cluster label per vertex, labels 0..K' with K' ≤ `k`.
 pub fn cluster(seq: &Sequence, samples: &[usize], k: usize, seed: u64, progress: &mut dyn FnMut(Progress)) -> Vec<u32> {
+    cluster_from(seq, samples, vec![0; seq.vertices], 1, k, seed, progress)
+}
+
+/// As [`cluster`], starting from a partition `labels` into `kc` parts (for example each
+/// vertex's strongest bone under the RigMo network's weights) instead of one part: Lloyd
+/// iterations move vertices to the part whose motion explains them, and splitting tops the
+/// count back up to `k` where parts emptied.
+pub fn cluster_from(
+    seq: &Sequence,
+    samples: &[usize],
+    mut labels: Vec<u32>,
+    mut kc: usize,
+    k: usize,
+    seed: u64,
+    progress: &mut dyn FnMut(Progress),
+) -> Vec<u32> {
     let n = seq.vertices;
     let s = samples.len();
     let diag = seq.diagonal();
     // A cluster whose RMS residual is below 1e-6 of the diagonal is already exact.
     let exact = (1e-6 * diag).powi(2) * s as f64;
-    let mut labels = vec![0u32; n];
-    let mut kc = 1usize;
     let mut round = 0u64;
     loop {
         progress(Progress::Clustering { clusters: kc, target: k });
-        let mut motions = fit(seq, samples, &labels, kc);
-        for _ in 0..LLOYD_ITERATIONS {
-            let changed = reassign(seq, samples, &motions, kc, &mut labels);
-            kc = compact(&mut labels, kc);
-            motions = fit(seq, samples, &labels, kc);
-            if changed == 0 {
-                break;
-            }
-        }
+        let motions;
+        (kc, motions) = lloyd(seq, samples, &mut labels, kc);
         if kc >= k {
             break;
         }
@@ -67,6 +74,23 @@ pub fn cluster(seq: &Sequence, samples: &[usize], k: usize, seed: u64, progress:
         kc = next;
     }
     labels
+}
+
+/// Lloyd iterations from `labels` over `kc` clusters: each vertex moves to the cluster whose
+/// rigid motion best explains its trajectory, until nothing moves. Empty clusters are
+/// dropped and labels renumbered. Returns the cluster count and the motions [S, Kc].
+pub fn lloyd(seq: &Sequence, samples: &[usize], labels: &mut [u32], kc: usize) -> (usize, Vec<Rigid>) {
+    let mut kc = compact(labels, kc);
+    let mut motions = fit(seq, samples, labels, kc);
+    for _ in 0..LLOYD_ITERATIONS {
+        let changed = reassign(seq, samples, &motions, kc, labels);
+        kc = compact(labels, kc);
+        motions = fit(seq, samples, labels, kc);
+        if changed == 0 {
+            break;
+        }
+    }
+    (kc, motions)
 }
 
 /// Per-cluster rigid motion at each sampled frame: [S, Kc].

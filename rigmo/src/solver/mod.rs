@@ -238,12 +238,43 @@ pub fn solve_from_influences(
     }
     let diag = seq.diagonal();
     let samples = sample_frames(t_count, cfg.sample_frames);
-    let labels: Vec<u32> = influences
-        .iter()
-        .map(|inf| inf.iter().max_by(|a, b| a.1.total_cmp(&b.1)).map_or(0, |(b, _)| b))
-        .collect();
+    let labels: Vec<u32> = influences.iter().map(crate::skinning::strongest_bone).collect();
     let mut world = transforms::fit_hard(seq, &labels, k);
     transforms::update(seq, &influences, &mut world, k);
+    let mut state = State::start(seq, influences, world, k, diag);
+    alternate(seq, cfg, &samples, &mut state, cfg.iterations, diag, progress);
+    let report = SolveReport {
+        bones_requested: cfg.bones,
+        ..Default::default()
+    };
+    Ok(finish(seq, state, report, k, diag))
+}
+
+/// Solves from a partition of the vertices into at most `k` parts (for example each
+/// vertex's strongest bone under the RigMo network's weights): motion-aware Lloyd
+/// iterations first move vertices to the part whose rigid motion explains them best, then
+/// the alternation, pruning and Gaussian fitting of [`solve`] run. Clustering's splitting
+/// rounds are skipped: the partition already has its parts.
+pub fn solve_from_labels(
+    seq: &Sequence,
+    cfg: &SolverConfig,
+    labels: Vec<u32>,
+    k: usize,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<(Rig, SolveReport), RigError> {
+    validate(cfg)?;
+    if labels.len() != seq.vertices || k == 0 || labels.iter().any(|&l| l as usize >= k) {
+        return Err(RigError::InvalidOption {
+            name: "initial labels",
+            reason: format!("{} labels over {k} parts for {} vertices", labels.len(), seq.vertices),
+        });
+    }
+    let diag = seq.diagonal();
+    let samples = sample_frames(seq.frame_count, cfg.sample_frames);
+    let labels = init::cluster_from(seq, &samples, labels, k, cfg.bones.min(seq.vertices).max(k), cfg.seed, progress);
+    let k = labels.iter().copied().max().map_or(1, |m| m as usize + 1);
+    let influences: Vec<Influences> = labels.iter().map(|&l| Influences::one_hot(l)).collect();
+    let world = transforms::fit_hard(seq, &labels, k);
     let mut state = State::start(seq, influences, world, k, diag);
     alternate(seq, cfg, &samples, &mut state, cfg.iterations, diag, progress);
     let report = SolveReport {

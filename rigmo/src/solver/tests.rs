@@ -102,3 +102,51 @@ fn sample_frames_cover_both_ends() {
     assert_eq!(s.first(), Some(&0));
     assert_eq!(s.last(), Some(&99));
 }
+
+#[test]
+fn a_poor_partition_is_refined_by_the_motion() {
+    let (rest, frames) = bending_cylinder(3, 30);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let cfg = SolverConfig {
+        bones: 3,
+        iterations: 0,
+        ..Default::default()
+    };
+    // Three parts cut across the cylinder's length at the wrong places (a third of the
+    // way into the wrong segment), the way a network might misplace joints.
+    let cut = |p: &DVec3| {
+        if p.x < 0.6 {
+            0
+        } else if p.x < 2.4 {
+            1
+        } else {
+            2
+        }
+    };
+    let labels: Vec<u32> = rest.iter().map(cut).collect();
+    let as_given = {
+        let influences: Vec<Influences> = labels.iter().map(|&l| Influences::one_hot(l)).collect();
+        solve_from_influences(&seq, &cfg, influences, 3, &mut quiet).unwrap().1
+    };
+    let (_, refined) = solve_from_labels(&seq, &cfg, labels.clone(), 3, &mut quiet).unwrap();
+    let (e_given, e_refined) = (as_given.e_rms_history[0], refined.e_rms_history[0]);
+    assert!(e_refined < 0.5 * e_given, "refined {e_refined} vs as given {e_given}");
+    // A partition into fewer parts than requested is split up to the bone count.
+    let halves: Vec<u32> = rest.iter().map(|p| (p.x > 1.5) as u32).collect();
+    let (_, split) = solve_from_labels(
+        &seq,
+        &SolverConfig {
+            bones: 3,
+            iterations: 0,
+            ..Default::default()
+        },
+        halves,
+        2,
+        &mut quiet,
+    )
+    .unwrap();
+    assert_eq!(split.bones_used, 3);
+    // Labels that do not fit the sequence are refused, not a panic.
+    assert!(solve_from_labels(&seq, &cfg, vec![0; 3], 3, &mut quiet).is_err());
+    assert!(solve_from_labels(&seq, &cfg, vec![5; rest.len()], 3, &mut quiet).is_err());
+}
