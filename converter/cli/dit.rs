@@ -95,8 +95,9 @@ pub struct TrainDitArgs {
     /// The frozen RigMo-VAE whose latent space the DiT works in (its .json beside it).
     #[arg(long, value_name = "MODEL.safetensors", default_value = DEFAULT_VAE)]
     pub vae: PathBuf,
-    /// Caches to take training windows from besides the generated figures (inputs with
-    /// at least the VAE's point count of vertices and window of frames).
+    /// Caches to take training windows from besides the generated figures, 16 windows
+    /// each (inputs with at least the VAE's window of frames; meshes under its point count
+    /// are subdivided).
     #[arg(long, value_name = "DIR")]
     pub data: Vec<PathBuf>,
     /// Output weights; DIT.json (config) and DIT.log.jsonl (losses) go beside it.
