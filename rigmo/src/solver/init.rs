@@ -5,6 +5,7 @@
 
 use super::{Progress, Sequence};
 use crate::math::{ProcrustesSums, Rigid};
+use glam::DVec3;
 use rayon::prelude::*;
 use std::cmp::Ordering;
 
@@ -91,6 +92,47 @@ pub fn lloyd(seq: &Sequence, samples: &[usize], labels: &mut [u32], kc: usize) -
         }
     }
     (kc, motions)
+}
+
+/// Keeps the `keep` largest parts of a partition into `kc` (of equal sizes, the lower
+/// label) and gives every vertex of the others to the kept part whose rest-pose centroid
+/// is nearest; Lloyd iterations afterwards move it on where another part's motion fits it
+/// better. Leaves labels 0..keep in the kept parts' order.
+pub fn merge_smallest(rest: &[DVec3], labels: &mut [u32], kc: usize, keep: usize) {
+    if kc <= keep || keep == 0 {
+        return;
+    }
+    let mut size = vec![0usize; kc];
+    let mut sum = vec![DVec3::ZERO; kc];
+    for (p, &l) in rest.iter().zip(labels.iter()) {
+        size[l as usize] += 1;
+        sum[l as usize] += *p;
+    }
+    let mut order: Vec<usize> = (0..kc).collect();
+    order.sort_by(|&a, &b| size[b].cmp(&size[a]).then(a.cmp(&b)));
+    let mut kept: Vec<usize> = order[..keep].to_vec();
+    kept.sort_unstable();
+    let mut new_label = vec![u32::MAX; kc];
+    for (j, &c) in kept.iter().enumerate() {
+        new_label[c] = j as u32;
+    }
+    let centroid: Vec<DVec3> = kept.iter().map(|&c| sum[c] / size[c].max(1) as f64).collect();
+    for (p, l) in rest.iter().zip(labels.iter_mut()) {
+        *l = match new_label[*l as usize] {
+            u32::MAX => {
+                let nearest = (0..keep)
+                    .min_by(|&a, &b| {
+                        centroid[a]
+                            .distance_squared(*p)
+                            .total_cmp(&centroid[b].distance_squared(*p))
+                            .then(a.cmp(&b))
+                    })
+                    .unwrap_or(0);
+                nearest as u32
+            }
+            j => j,
+        };
+    }
 }
 
 /// Per-cluster rigid motion at each sampled frame: [S, Kc].

@@ -253,8 +253,9 @@ pub fn solve_from_influences(
 /// Solves from a partition of the vertices into at most `k` parts (for example each
 /// vertex's strongest bone under the RigMo network's weights): motion-aware Lloyd
 /// iterations first move vertices to the part whose rigid motion explains them best, then
-/// the alternation, pruning and Gaussian fitting of [`solve`] run. Clustering's splitting
-/// rounds are skipped: the partition already has its parts.
+/// the alternation, pruning and Gaussian fitting of [`solve`] run. The bone count is
+/// `cfg.bones`: the smallest parts of a finer partition are merged into their nearest
+/// neighbours, and a coarser one is split as clustering splits.
 pub fn solve_from_labels(
     seq: &Sequence,
     cfg: &SolverConfig,
@@ -271,7 +272,15 @@ pub fn solve_from_labels(
     }
     let diag = seq.diagonal();
     let samples = sample_frames(seq.frame_count, cfg.sample_frames);
-    let labels = init::cluster_from(seq, &samples, labels, k, cfg.bones.min(seq.vertices).max(k), cfg.seed, progress);
+    // The requested bone count wins: extra parts merge into their neighbours, missing ones
+    // come from splitting.
+    let target = cfg.bones.min(seq.vertices);
+    let (mut labels, mut k) = (labels, k);
+    if k > target {
+        init::merge_smallest(seq.rest, &mut labels, k, target);
+        k = target;
+    }
+    let labels = init::cluster_from(seq, &samples, labels, k, target, cfg.seed, progress);
     let k = labels.iter().copied().max().map_or(1, |m| m as usize + 1);
     let influences: Vec<Influences> = labels.iter().map(|&l| Influences::one_hot(l)).collect();
     let world = transforms::fit_hard(seq, &labels, k);

@@ -146,6 +146,11 @@ fn a_poor_partition_is_refined_by_the_motion() {
     )
     .unwrap();
     assert_eq!(split.bones_used, 3);
+    // A finer partition than requested is merged down to the bone count.
+    let sixths: Vec<u32> = rest.iter().map(|p| ((p.x * 2.0) as u32).min(5)).collect();
+    let (_, merged) = solve_from_labels(&seq, &cfg, sixths, 6, &mut quiet).unwrap();
+    assert!(merged.bones_used <= 3, "{} bones", merged.bones_used);
+    assert!(merged.e_rms_history[0] < 0.5 * e_given, "{:?}", merged.e_rms_history);
     // Labels that do not fit the sequence are refused, not a panic.
     assert!(solve_from_labels(&seq, &cfg, vec![0; 3], 3, &mut quiet).is_err());
     assert!(solve_from_labels(&seq, &cfg, vec![5; rest.len()], 3, &mut quiet).is_err());
