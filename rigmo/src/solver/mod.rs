@@ -241,13 +241,13 @@ pub fn solve_from_influences(
     let labels: Vec<u32> = influences.iter().map(crate::skinning::strongest_bone).collect();
     let mut world = transforms::fit_hard(seq, &labels, k);
     transforms::update(seq, &influences, &mut world, k);
-    let mut state = State::start(seq, influences, world, k, diag);
-    alternate(seq, cfg, &samples, &mut state, cfg.iterations, diag, progress);
-    let report = SolveReport {
-        bones_requested: cfg.bones,
-        ..Default::default()
-    };
-    Ok(finish(seq, state, report, k, diag))
+    Ok(refine_from(
+        seq,
+        cfg,
+        &samples,
+        State::start(seq, influences, world, k, diag),
+        progress,
+    ))
 }
 
 /// Solves from a partition of the vertices into at most `k` parts (for example each
@@ -284,13 +284,32 @@ pub fn solve_from_labels(
     let k = labels.iter().copied().max().map_or(1, |m| m as usize + 1);
     let influences: Vec<Influences> = labels.iter().map(|&l| Influences::one_hot(l)).collect();
     let world = transforms::fit_hard(seq, &labels, k);
-    let mut state = State::start(seq, influences, world, k, diag);
-    alternate(seq, cfg, &samples, &mut state, cfg.iterations, diag, progress);
+    Ok(refine_from(
+        seq,
+        cfg,
+        &samples,
+        State::start(seq, influences, world, k, diag),
+        progress,
+    ))
+}
+
+/// The alternation from a given start, then [`finish`]: the part the solves from a given
+/// start share.
+fn refine_from(
+    seq: &Sequence,
+    cfg: &SolverConfig,
+    samples: &[usize],
+    mut state: State,
+    progress: &mut dyn FnMut(Progress),
+) -> (Rig, SolveReport) {
+    let diag = seq.diagonal();
+    let k = state.k;
+    alternate(seq, cfg, samples, &mut state, cfg.iterations, diag, progress);
     let report = SolveReport {
         bones_requested: cfg.bones,
         ..Default::default()
     };
-    Ok(finish(seq, state, report, k, diag))
+    finish(seq, state, report, k, diag)
 }
 
 /// E_RMS at which a fit counts as exact: written positions are float32, whose relative
