@@ -28,6 +28,10 @@ impl Default for ConvertOptions {
 /// How the RigMo network's bones start the solver.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
 pub enum NetworkStart {
+    /// The partition of `Partition` competes with the clustering restarts: each runs the
+    /// solver's pilot iterations and the best goes on, so the network only wins where it
+    /// starts better.
+    Proposal,
     /// Each vertex's strongest bone gives a partition, which motion-aware clustering
     /// refines (Lloyd moves, splits where parts emptied) before the solver: the network
     /// proposes where parts are, the motion decides their borders.
@@ -81,9 +85,13 @@ pub fn convert_with(
                 NetworkStart::Weights => {
                     rigmo::solve_from_influences(&seq, &opts.solver, influences, bones.len(), progress).map_err(rig_err)?
                 }
-                NetworkStart::Partition => {
-                    let labels = influences.iter().map(rigmo::skinning::strongest_bone).collect();
-                    rigmo::solver::solve_from_labels(&seq, &opts.solver, labels, bones.len(), progress).map_err(rig_err)?
+                NetworkStart::Partition | NetworkStart::Proposal => {
+                    let labels: Vec<u32> = influences.iter().map(rigmo::skinning::strongest_bone).collect();
+                    if start == NetworkStart::Proposal {
+                        rigmo::solver::solve_with_proposal(&seq, &opts.solver, Some((labels, bones.len())), progress).map_err(rig_err)?
+                    } else {
+                        rigmo::solver::solve_from_labels(&seq, &opts.solver, labels, bones.len(), progress).map_err(rig_err)?
+                    }
                 }
             }
         }

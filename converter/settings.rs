@@ -25,11 +25,13 @@ pub struct Settings {
     pub jobs: Option<usize>,
     /// Write KHR_mesh_quantization positions/normals and quantised rotations in glTF.
     pub quantize: bool,
-    /// Solver initialisation: "cluster" (motion-aware clustering), "network" (the RigMo
-    /// network's bones as a partition that clustering refines) or "network-weights" (its
-    /// Gaussian weights as the solver's start); both network ones need `model`.
+    /// Solver initialisation: "auto" (clustering restarts and the RigMo network's
+    /// partition compete in a pilot; the best goes on), "cluster" (motion-aware clustering
+    /// only), "network" (the network's bones as a partition that clustering refines) or
+    /// "network-weights" (its Gaussian weights as the solver's start).
     pub init: String,
-    /// Trained network weights (`rigmo train --out`), with their `.json` config beside them.
+    /// Trained network weights (`rigmo train --out`), with their `.json` config beside
+    /// them; `None` = the weights compiled into rigmo (`models/rigmo-cpu.safetensors`).
     pub model: Option<std::path::PathBuf>,
 }
 
@@ -43,7 +45,7 @@ impl Default for Settings {
             formats: vec!["glb".into()],
             jobs: None,
             quantize: false,
-            init: "cluster".into(),
+            init: "auto".into(),
             model: None,
         }
     }
@@ -94,15 +96,8 @@ impl Settings {
             }
         }
         match self.init.as_str() {
-            "cluster" => {}
-            "network" | "network-weights" if self.model.is_some() => {}
-            "network" | "network-weights" => {
-                return Err(bad(
-                    "init",
-                    "network initialisation needs --model FILE.safetensors (from `rigmo train`)".into(),
-                ))
-            }
-            other => return Err(bad("init", format!("'{other}': use cluster, network or network-weights"))),
+            "auto" | "cluster" | "network" | "network-weights" => {}
+            other => return Err(bad("init", format!("'{other}': use auto, cluster, network or network-weights"))),
         }
         if self.jobs == Some(0) {
             return Err(bad("jobs", "must be at least 1".into()));
@@ -113,6 +108,7 @@ impl Settings {
     /// How the network starts the solver, for the network initialisations.
     pub fn network_start(&self) -> Option<crate::driver::NetworkStart> {
         match self.init.as_str() {
+            "auto" => Some(crate::driver::NetworkStart::Proposal),
             "network" => Some(crate::driver::NetworkStart::Partition),
             "network-weights" => Some(crate::driver::NetworkStart::Weights),
             _ => None,

@@ -4,12 +4,12 @@ Usage: python tools/judge_inits.py RIGMO MODEL.safetensors SCORE SEQUENCE_DIR...
 SCORE is ../shared/tools/score run by a Python that has its requirements, for example
 "/root/.venvs/score/bin/python ../shared/tools/score" (quote it as one argument).
 
-For each sequence (a folder with mesh.obj, anim.pc2 and meta.json) three .glb files are
+For each sequence (a folder with mesh.obj, anim.pc2 and meta.json) four .glb files are
 written and scored: the feed-forward rig (--init network-weights --iterations 0: the
 network's bones and top-4 Gaussian weights, transforms in closed form), the solver from
 the network (--init network) and the solver from clustering (the default). Prints a
 Markdown table of the judge's E_RMS and Chamfer L1 / L2 (its own evaluator, every frame)
-and the glTF-Validator's error and warning counts summed over the three files.
+and the glTF-Validator's error and warning counts summed over the four files.
 """
 
 import json
@@ -22,7 +22,8 @@ import tempfile
 MODES = [
     ("feed-forward", ["--init", "network-weights", "--iterations", "0"]),
     ("network", ["--init", "network"]),
-    ("cluster", []),
+    ("auto", ["--init", "auto"]),
+    ("cluster", ["--init", "cluster"]),
 ]
 
 

@@ -1,8 +1,9 @@
 """Network initialisation vs clustering initialisation on sequence folders.
 
 Usage: python tools/network_eval.py RIGMO MODEL.safetensors SEQUENCE_DIR...
-For each sequence: the solver from clustering (the default), from the network's bones as a
-partition that clustering refines (--init network), from the network's weights
+For each sequence: the solver from clustering alone (--init cluster), from clustering and
+the network's partition competing (--init auto, the default), from the network's bones as
+a partition that clustering refines (--init network), from the network's weights
 (--init network-weights), and the network's rig with no refinement (network-weights with
 --iterations 0: its top-4 Gaussian weights with closed-form transforms). Prints two
 Markdown tables from rigmo's own reports.
@@ -45,28 +46,31 @@ def iterations_to(history, target):
 def main():
     rigmo, model, seqs = sys.argv[1], sys.argv[2], sys.argv[3:]
     net = ["--init", "network", "--model", model]
+    auto = ["--init", "auto", "--model", model]
+    clu = ["--init", "cluster"]
     netw = ["--init", "network-weights", "--model", model]
     final = []
     same = []
     with tempfile.TemporaryDirectory() as tmp:
         for s in seqs:
             name = os.path.basename(os.path.normpath(s))
-            rc, rn = run(rigmo, s, [], tmp), run(rigmo, s, net, tmp)
+            rc, rn = run(rigmo, s, clu, tmp), run(rigmo, s, net, tmp)
             c, n = summary(rc), summary(rn)
+            a = summary(run(rigmo, s, auto, tmp))
             w = summary(run(rigmo, s, netw, tmp))
             z = summary(run(rigmo, s, netw + ["--iterations", "0"], tmp))
-            final.append(f"| {name} | {c[0]:.4f} | {c[2]:.2f} | {c[3]:.2e} | {n[0]:.4f} | {n[2]:.2f} | {n[3]:.2e} "
+            final.append(f"| {name} | {c[0]:.4f} | {c[2]:.2f} | {c[3]:.2e} | {a[0]:.4f} | {a[2]:.2f} | {n[0]:.4f} | {n[2]:.2f} | {n[3]:.2e} "
                          f"| {w[0]:.4f} | {w[2]:.2f} | {z[0]:.3f} | {z[3]:.2e} |")
             # The reports round nothing, so the comparison is on the same numbers rigmo printed.
             target = max(rc["metrics"]["e_rms"], rn["metrics"]["e_rms"])
             ic = iterations_to(rc["solver"]["e_rms_history"], target)
             inn = iterations_to(rn["solver"]["e_rms_history"], target)
-            tc = summary(run(rigmo, s, ["--iterations", str(ic)], tmp))[2]
+            tc = summary(run(rigmo, s, clu + ["--iterations", str(ic)], tmp))[2]
             tn = summary(run(rigmo, s, net + ["--iterations", str(inn)], tmp))[2]
             same.append(f"| {name} | {target:.4f} | {ic} | {tc:.2f} | {inn} | {tn:.2f} | {tc / max(tn, 1e-9):.2f} |")
-    print("| sequence | cluster E_RMS | solve s | CD-L1 | network E_RMS | solve s | CD-L1 "
+    print("| sequence | cluster E_RMS | solve s | CD-L1 | auto E_RMS | solve s | network E_RMS | solve s | CD-L1 "
           "| network-weights E_RMS | solve s | feed-forward (network-weights, 0 iterations) E_RMS | CD-L1 |")
-    print("|---|---|---|---|---|---|---|---|---|---|---|")
+    print("|---|---|---|---|---|---|---|---|---|---|---|---|---|")
     print("\n".join(final))
     print()
     print("| sequence | target E_RMS | cluster iters | cluster s | network iters | network s | cluster s / network s |")

@@ -185,14 +185,17 @@ pub struct SettingsArgs {
     /// keys; adds less than 0.02 to E_RMS (0.005 at most on the golden cases).
     #[arg(long)]
     pub quantize: bool,
-    /// Solver initialisation: cluster (motion-aware clustering); network (the RigMo
-    /// network's bones from --model split the mesh into parts, which motion-aware
-    /// clustering and then the solver refine); network-weights (the network's top-4
-    /// Gaussian weights start the solver; with --iterations 0, the feed-forward rig).
-    /// [default: cluster]
-    #[arg(long, value_parser = ["cluster", "network", "network-weights"])]
+    /// Solver initialisation: auto (the clustering restarts and the RigMo network's
+    /// partition each run the pilot iterations; the best goes on); cluster (motion-aware
+    /// clustering only); network (the network's bones split the mesh into parts, which
+    /// motion-aware clustering and then the solver refine); network-weights (the
+    /// network's top-4 Gaussian weights start the solver; with --iterations 0, the
+    /// feed-forward rig). [default: auto]
+    #[arg(long, value_parser = ["auto", "cluster", "network", "network-weights"])]
     pub init: Option<String>,
-    /// Trained RigMo network weights (from `rigmo train`; MODEL.json beside them).
+    /// Trained RigMo network weights (from `rigmo train`; MODEL.json beside them) for the
+    /// network initialisations. [default: the shipped models/rigmo-cpu.safetensors,
+    /// compiled into rigmo]
     #[arg(long, value_name = "MODEL.safetensors")]
     pub model: Option<PathBuf>,
 }
@@ -544,6 +547,28 @@ pub(crate) fn bad_arg(path: &Path, reason: &str) -> ConvertError {
     }
 }
 
+/// The shipped RigMo network (`models/rigmo-cpu.safetensors` and its config), compiled
+/// into the binary so the default initialisation needs no file at run time.
+const SHIPPED_WEIGHTS: &[u8] = include_bytes!("../../models/rigmo-cpu.safetensors");
+const SHIPPED_CONFIG: &[u8] = include_bytes!("../../models/rigmo-cpu.json");
+
+/// `path`'s network, or the shipped one for `None`.
+pub(crate) fn network_or_shipped(path: Option<&Path>) -> Result<rigmo::network::RigMoVae, ConvertError> {
+    if let Some(p) = path {
+        return load_network(p);
+    }
+    let shipped = Path::new("models/rigmo-cpu.safetensors (compiled in)");
+    let cfg: rigmo::network::Config = serde_json::from_slice(SHIPPED_CONFIG).map_err(|e| ConvertError::Parse {
+        path: shipped.to_path_buf(),
+        line: e.line(),
+        message: e.to_string(),
+    })?;
+    rigmo::network::infer::load_from_bytes(SHIPPED_WEIGHTS, &cfg).map_err(|source| ConvertError::Rig {
+        path: shipped.to_path_buf(),
+        source,
+    })
+}
+
 /// Loads `rigmo train` weights and the config stored beside them (`MODEL.json`).
 pub(crate) fn load_network(path: &Path) -> Result<rigmo::network::RigMoVae, ConvertError> {
     let cfg_path = path.with_extension("json");
@@ -659,7 +684,7 @@ pub(crate) fn convert_asset(
         tracing::warn!("{}: {w}", mesh.source.path.display());
     }
     let network = match settings.network_start() {
-        Some(start) => Some((load_network(settings.model.as_deref().expect("checked by Settings::check"))?, start)),
+        Some(start) => Some((network_or_shipped(settings.model.as_deref())?, start)),
         None => None,
     };
     let converted = rigmo_converter::driver::convert_with(

@@ -270,12 +270,21 @@ fn trains_a_network_and_converts_with_it() {
         .as_f64()
         .unwrap();
     assert!(partition < weights, "partition {partition} vs weights {weights}");
-    // A network initialisation without a model, or with a file that is not one, is refused clearly.
-    for init in ["network", "network-weights"] {
-        assert_eq!(
-            exit_code(&["convert", fox().to_str().unwrap(), "--init", init, "-o", out.to_str().unwrap()]),
-            2
-        );
+    // Without --model the shipped weights (compiled in) are used; a file that is not
+    // weights is refused clearly.
+    for init in ["auto", "network", "network-weights"] {
+        let o = rigmo()
+            .args(["convert", fox().to_str().unwrap(), "-q", "--init", init, "--report"])
+            .arg(d.join("s.json"))
+            .arg("-o")
+            .arg(&out)
+            .output()
+            .unwrap();
+        assert!(o.status.success(), "{init}: {}", String::from_utf8_lossy(&o.stderr));
+        let r: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("s.json")).unwrap()).unwrap();
+        assert_eq!(r["settings"]["init"], init);
+        assert!(r["settings"]["model"].is_null());
+        assert!(r["metrics"]["e_rms"].as_f64().unwrap() < 5.0, "{init}: {}", r["metrics"]);
     }
     let bogus = d.join("bogus.safetensors");
     std::fs::write(&bogus, b"not weights").unwrap();

@@ -22,12 +22,35 @@ fn candle_err(e: candle_core::Error) -> RigError {
 /// Loads weights written by `Trainer::save_ema` for `cfg`. A file that does not match the
 /// configuration (missing tensors, other shapes) is an error, never a silent fallback.
 pub fn load(path: &Path, cfg: &Config) -> Result<RigMoVae, RigError> {
-    let dev = Device::Cpu;
-    let (model, mut varmap) = new_model(cfg, 0, &dev).map_err(candle_err)?;
-    varmap.load(path).map_err(|e| RigError::InvalidOption {
+    let bytes = std::fs::read(path).map_err(|e| RigError::InvalidOption {
         name: "model",
-        reason: format!("{}: {e} (weights for another configuration?)", path.display()),
+        reason: format!("{}: {e}", path.display()),
     })?;
+    load_from_bytes(&bytes, cfg).map_err(|e| RigError::InvalidOption {
+        name: "model",
+        reason: format!("{}: {e}", path.display()),
+    })
+}
+
+/// As [`load`], from the bytes of a safetensors file (weights compiled into a binary).
+pub fn load_from_bytes(bytes: &[u8], cfg: &Config) -> Result<RigMoVae, RigError> {
+    let dev = Device::Cpu;
+    let (model, varmap) = new_model(cfg, 0, &dev).map_err(candle_err)?;
+    let tensors = candle_core::safetensors::load_buffer(bytes, &dev).map_err(candle_err)?;
+    let vars = varmap.data().lock().expect("no other holder of the fresh model's variables");
+    let mut names: Vec<&String> = vars.keys().collect();
+    names.sort();
+    for name in names {
+        let tensor = tensors.get(name).ok_or_else(|| RigError::InvalidOption {
+            name: "model",
+            reason: format!("no tensor '{name}' (weights for another configuration?)"),
+        })?;
+        vars[name].set(tensor).map_err(|e| RigError::InvalidOption {
+            name: "model",
+            reason: format!("tensor '{name}': {e} (weights for another configuration?)"),
+        })?;
+    }
+    drop(vars);
     Ok(model)
 }
 

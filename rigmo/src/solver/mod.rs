@@ -160,7 +160,24 @@ pub fn sample_frames(frames: usize, count: usize) -> Vec<usize> {
 
 /// Finds the rig. `progress` is called from the solving thread only.
 pub fn solve(seq: &Sequence, cfg: &SolverConfig, progress: &mut dyn FnMut(Progress)) -> Result<(Rig, SolveReport), RigError> {
+    solve_with_proposal(seq, cfg, None, progress)
+}
+
+/// As [`solve`], with a proposed partition into `k` parts (for example each vertex's
+/// strongest bone under the RigMo network) as one more start beside the clustering
+/// restarts: it is refined as [`solve_from_labels`] refines it, runs the same pilot, and
+/// goes on only if it beats them. It is tried first, so an exact proposal saves the
+/// clustering.
+pub fn solve_with_proposal(
+    seq: &Sequence,
+    cfg: &SolverConfig,
+    proposal: Option<(Vec<u32>, usize)>,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<(Rig, SolveReport), RigError> {
     validate(cfg)?;
+    if let Some((labels, k)) = &proposal {
+        check_labels(seq, labels, *k)?;
+    }
     let n = seq.vertices;
     let t_count = seq.frame_count;
     let k_req = cfg.bones.min(n);
@@ -174,17 +191,22 @@ pub fn solve(seq: &Sequence, cfg: &SolverConfig, progress: &mut dyn FnMut(Progre
     // 1. Motion-aware clustering into at most K rigid parts, from a few split seeds; each
     //    start runs a short pilot and the best one goes on.
     let mut chosen: Option<State> = None;
-    for r in 0..cfg.restarts.max(1) {
-        let labels = init::cluster(seq, &samples, k_req, cfg.seed.wrapping_add(r as u64), progress);
+    let restarts = cfg.restarts.max(1);
+    let mut proposal = proposal;
+    let starts = restarts + proposal.is_some() as usize;
+    for r in 0..starts {
+        let labels = match proposal.take() {
+            Some((labels, k)) => partition_start(seq, cfg, &samples, labels, k, progress),
+            None => {
+                let seed = cfg.seed.wrapping_add((r + restarts - starts) as u64);
+                init::cluster(seq, &samples, k_req, seed, progress)
+            }
+        };
         let k = labels.iter().copied().max().map_or(1, |m| m as usize + 1);
         let influences: Vec<Influences> = labels.iter().map(|&l| Influences::one_hot(l)).collect();
         let world = transforms::fit_hard(seq, &labels, k);
         let mut state = State::start(seq, influences, world, k, diag);
-        let pilot = if cfg.restarts > 1 {
-            cfg.pilot_iterations.min(cfg.iterations)
-        } else {
-            0
-        };
+        let pilot = if starts > 1 { cfg.pilot_iterations.min(cfg.iterations) } else { 0 };
         alternate(seq, cfg, &samples, &mut state, pilot, diag, progress);
         if chosen.as_ref().map_or(true, |c| state.err < c.err) {
             chosen = Some(state);
@@ -264,23 +286,10 @@ pub fn solve_from_labels(
     progress: &mut dyn FnMut(Progress),
 ) -> Result<(Rig, SolveReport), RigError> {
     validate(cfg)?;
-    if labels.len() != seq.vertices || k == 0 || labels.iter().any(|&l| l as usize >= k) {
-        return Err(RigError::InvalidOption {
-            name: "initial labels",
-            reason: format!("{} labels over {k} parts for {} vertices", labels.len(), seq.vertices),
-        });
-    }
+    check_labels(seq, &labels, k)?;
     let diag = seq.diagonal();
     let samples = sample_frames(seq.frame_count, cfg.sample_frames);
-    // The requested bone count wins: extra parts merge into their neighbours, missing ones
-    // come from splitting.
-    let target = cfg.bones.min(seq.vertices);
-    let (mut labels, mut k) = (labels, k);
-    if k > target {
-        init::merge_smallest(seq.rest, &mut labels, k, target);
-        k = target;
-    }
-    let labels = init::cluster_from(seq, &samples, labels, k, target, cfg.seed, progress);
+    let labels = partition_start(seq, cfg, &samples, labels, k, progress);
     let k = labels.iter().copied().max().map_or(1, |m| m as usize + 1);
     let influences: Vec<Influences> = labels.iter().map(|&l| Influences::one_hot(l)).collect();
     let world = transforms::fit_hard(seq, &labels, k);
@@ -291,6 +300,36 @@ pub fn solve_from_labels(
         State::start(seq, influences, world, k, diag),
         progress,
     ))
+}
+
+fn check_labels(seq: &Sequence, labels: &[u32], k: usize) -> Result<(), RigError> {
+    if labels.len() != seq.vertices || k == 0 || labels.iter().any(|&l| l as usize >= k) {
+        return Err(RigError::InvalidOption {
+            name: "initial labels",
+            reason: format!("{} labels over {k} parts for {} vertices", labels.len(), seq.vertices),
+        });
+    }
+    Ok(())
+}
+
+/// A proposed partition into `k` parts, brought to the requested bone count (extra parts
+/// merge into their neighbours, missing ones come from splitting) and refined by the
+/// motion (Lloyd moves).
+fn partition_start(
+    seq: &Sequence,
+    cfg: &SolverConfig,
+    samples: &[usize],
+    labels: Vec<u32>,
+    k: usize,
+    progress: &mut dyn FnMut(Progress),
+) -> Vec<u32> {
+    let target = cfg.bones.min(seq.vertices);
+    let (mut labels, mut k) = (labels, k);
+    if k > target {
+        init::merge_smallest(seq.rest, &mut labels, k, target);
+        k = target;
+    }
+    init::cluster_from(seq, samples, labels, k, target, cfg.seed, progress)
 }
 
 /// The alternation from a given start, then [`finish`]: the part the solves from a given

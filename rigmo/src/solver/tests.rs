@@ -155,3 +155,32 @@ fn a_poor_partition_is_refined_by_the_motion() {
     assert!(solve_from_labels(&seq, &cfg, vec![0; 3], 3, &mut quiet).is_err());
     assert!(solve_from_labels(&seq, &cfg, vec![5; rest.len()], 3, &mut quiet).is_err());
 }
+
+#[test]
+fn a_proposal_competes_with_the_clustering_starts() {
+    let (rest, frames) = bending_cylinder(3, 30);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let cfg = SolverConfig {
+        bones: 3,
+        ..Default::default()
+    };
+    let final_error = |r: &SolveReport| r.e_rms_history.iter().cloned().fold(f64::INFINITY, f64::min);
+    let (_, plain) = solve(&seq, &cfg, &mut quiet).unwrap();
+    // A useless proposal (every vertex in one part, scattered labels) is outrun by clustering.
+    let scattered: Vec<u32> = (0..rest.len() as u32).map(|i| i % 3).collect();
+    let (_, with_bad) = solve_with_proposal(&seq, &cfg, Some((scattered, 3)), &mut quiet).unwrap();
+    assert!(
+        final_error(&with_bad) <= final_error(&plain) * (1.0 + 1e-9),
+        "{} vs {}",
+        final_error(&with_bad),
+        final_error(&plain)
+    );
+    // The true segments are at least as good a start as clustering's.
+    let segments: Vec<u32> = rest.iter().map(|p| (p.x.floor() as u32).min(2)).collect();
+    let (_, with_good) = solve_with_proposal(&seq, &cfg, Some((segments, 3)), &mut quiet).unwrap();
+    assert!(final_error(&with_good) <= final_error(&plain) * (1.0 + 1e-9));
+    // Without a proposal it is `solve`.
+    let (_, none) = solve_with_proposal(&seq, &cfg, None, &mut quiet).unwrap();
+    assert_eq!(none.e_rms_history, plain.e_rms_history);
+    assert!(solve_with_proposal(&seq, &cfg, Some((vec![0; 2], 3)), &mut quiet).is_err());
+}
