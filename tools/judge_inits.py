@@ -7,7 +7,8 @@ SCORE is ../shared/tools/score run by a Python that has its requirements, for ex
 For each sequence (a folder with mesh.obj, anim.pc2 and meta.json) four .glb files are
 written and scored: the feed-forward rig (--init network-weights --iterations 0: the
 network's bones and top-4 Gaussian weights, transforms in closed form), the solver from
-the network (--init network) and the solver from clustering (the default). Prints a
+the network (--init network), from clustering and the network competing (--init auto, the
+default) and from clustering alone (--init cluster). Prints a
 Markdown table of the judge's E_RMS and Chamfer L1 / L2 (its own evaluator, every frame)
 and the glTF-Validator's error and warning counts summed over the four files.
 """
