@@ -202,10 +202,7 @@ pub fn solve_with_proposal(
                 init::cluster(seq, &samples, k_req, seed, progress)
             }
         };
-        let k = labels.iter().copied().max().map_or(1, |m| m as usize + 1);
-        let influences: Vec<Influences> = labels.iter().map(|&l| Influences::one_hot(l)).collect();
-        let world = transforms::fit_hard(seq, &labels, k);
-        let mut state = State::start(seq, influences, world, k, diag);
+        let mut state = State::from_labels(seq, &labels, diag);
         let pilot = if starts > 1 { cfg.pilot_iterations.min(cfg.iterations) } else { 0 };
         alternate(seq, cfg, &samples, &mut state, pilot, diag, progress);
         if chosen.as_ref().map_or(true, |c| state.err < c.err) {
@@ -290,16 +287,7 @@ pub fn solve_from_labels(
     let diag = seq.diagonal();
     let samples = sample_frames(seq.frame_count, cfg.sample_frames);
     let labels = partition_start(seq, cfg, &samples, labels, k, progress);
-    let k = labels.iter().copied().max().map_or(1, |m| m as usize + 1);
-    let influences: Vec<Influences> = labels.iter().map(|&l| Influences::one_hot(l)).collect();
-    let world = transforms::fit_hard(seq, &labels, k);
-    Ok(refine_from(
-        seq,
-        cfg,
-        &samples,
-        State::start(seq, influences, world, k, diag),
-        progress,
-    ))
+    Ok(refine_from(seq, cfg, &samples, State::from_labels(seq, &labels, diag), progress))
 }
 
 fn check_labels(seq: &Sequence, labels: &[u32], k: usize) -> Result<(), RigError> {
@@ -369,6 +357,15 @@ struct State {
 }
 
 impl State {
+    /// One bone per part of a partition (labels 0..K), each with the rigid motion that
+    /// fits its vertices.
+    fn from_labels(seq: &Sequence, labels: &[u32], diag: f64) -> State {
+        let k = labels.iter().copied().max().map_or(1, |m| m as usize + 1);
+        let influences: Vec<Influences> = labels.iter().map(|&l| Influences::one_hot(l)).collect();
+        let world = transforms::fit_hard(seq, labels, k);
+        State::start(seq, influences, world, k, diag)
+    }
+
     fn start(seq: &Sequence, influences: Vec<Influences>, world: Vec<Rigid>, k: usize, diag: f64) -> State {
         let err = transforms::total_error(seq, &influences, &world, k);
         State {
