@@ -23,7 +23,7 @@ const MAX_PASSES: usize = 8;
 /// input surface. Triangles naming a vertex beyond N are ignored; with no usable triangles
 /// the input comes back unchanged. Returns the frames [T, N', 3], N' and the triangles.
 pub fn subdivide_until(frames: &[[f32; 3]], n: usize, triangles: &[[u32; 3]], target: usize) -> (Vec<[f32; 3]>, usize, Vec<[u32; 3]>) {
-    let t_count = if n == 0 { 0 } else { frames.len() / n };
+    let t_count = frames.len().checked_div(n).unwrap_or(0);
     let mut frames = frames.to_vec();
     let mut n = n;
     let mut tris: Vec<[u32; 3]> = triangles.iter().copied().filter(|t| t.iter().all(|&v| (v as usize) < n)).collect();
