@@ -30,7 +30,7 @@ impl Default for ConvertOptions {
 pub enum NetworkStart {
     /// The partition of `Partition` competes with the clustering restarts: each runs the
     /// solver's pilot iterations and the best goes on, so the network only wins where it
-    /// starts better.
+    /// starts better. The network runs only when no clustering start is already exact.
     Proposal,
     /// Each vertex's strongest bone gives a partition, which motion-aware clustering
     /// refines (Lloyd moves, splits where parts emptied) before the solver: the network
@@ -76,24 +76,27 @@ pub fn convert_with(
     let rest: Vec<DVec3> = mesh.rest().iter().map(to_dvec).collect();
     let seq = rigmo::Sequence::new(&rest, &mesh.frames).map_err(rig_err)?;
     let started = Instant::now();
+    // The network's bones, their weights on this mesh, and each vertex's strongest bone.
+    let network_start = |model: &rigmo::network::RigMoVae| -> Result<(Vec<rigmo::skinning::Influences>, usize), rigmo::RigError> {
+        let bones = rigmo::network::infer::predict_bones(model, &mesh.frames, mesh.vertices, &mesh.triangles)?;
+        let influences = rigmo::network::infer::influences_on_surface(&rest, &mesh.triangles, &bones, opts.solver.max_influences);
+        Ok((influences, bones.len()))
+    };
+    let strongest =
+        |influences: &[rigmo::skinning::Influences]| -> Vec<u32> { influences.iter().map(rigmo::skinning::strongest_bone).collect() };
     let (rig, solve) = match network {
         None => rigmo::solve(&seq, &opts.solver, progress).map_err(rig_err)?,
-        Some((model, start)) => {
-            let bones = rigmo::network::infer::predict_bones(model, &mesh.frames, mesh.vertices, &mesh.triangles).map_err(rig_err)?;
-            let influences = rigmo::network::infer::influences_on_surface(&rest, &mesh.triangles, &bones, opts.solver.max_influences);
-            match start {
-                NetworkStart::Weights => {
-                    rigmo::solve_from_influences(&seq, &opts.solver, influences, bones.len(), progress).map_err(rig_err)?
-                }
-                NetworkStart::Partition | NetworkStart::Proposal => {
-                    let labels: Vec<u32> = influences.iter().map(rigmo::skinning::strongest_bone).collect();
-                    if start == NetworkStart::Proposal {
-                        rigmo::solver::solve_with_proposal(&seq, &opts.solver, Some((labels, bones.len())), progress).map_err(rig_err)?
-                    } else {
-                        rigmo::solver::solve_from_labels(&seq, &opts.solver, labels, bones.len(), progress).map_err(rig_err)?
-                    }
-                }
-            }
+        Some((model, NetworkStart::Weights)) => {
+            let (influences, k) = network_start(model).map_err(rig_err)?;
+            rigmo::solve_from_influences(&seq, &opts.solver, influences, k, progress).map_err(rig_err)?
+        }
+        Some((model, NetworkStart::Partition)) => {
+            let (influences, k) = network_start(model).map_err(rig_err)?;
+            rigmo::solver::solve_from_labels(&seq, &opts.solver, strongest(&influences), k, progress).map_err(rig_err)?
+        }
+        Some((model, NetworkStart::Proposal)) => {
+            let mut propose = || network_start(model).map(|(influences, k)| (strongest(&influences), k));
+            rigmo::solver::solve_with_proposal(&seq, &opts.solver, Some(&mut propose), progress).map_err(rig_err)?
         }
     };
     let seconds_solve = started.elapsed().as_secs_f64();

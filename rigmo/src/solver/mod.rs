@@ -163,21 +163,20 @@ pub fn solve(seq: &Sequence, cfg: &SolverConfig, progress: &mut dyn FnMut(Progre
     solve_with_proposal(seq, cfg, None, progress)
 }
 
-/// As [`solve`], with a proposed partition into `k` parts (for example each vertex's
-/// strongest bone under the RigMo network) as one more start beside the clustering
-/// restarts: it is refined as [`solve_from_labels`] refines it, runs the same pilot, and
-/// goes on only if it beats them. It is tried first, so an exact proposal saves the
-/// clustering.
+/// A partition into `k` parts proposed as a start (labels, k), made only when needed.
+pub type Proposal<'a> = &'a mut dyn FnMut() -> Result<(Vec<u32>, usize), RigError>;
+
+/// As [`solve`], with a proposed partition (for example each vertex's strongest bone under
+/// the RigMo network) as one more start after the clustering restarts: it is refined as
+/// [`solve_from_labels`] refines it, runs the same pilot, and goes on only if it beats
+/// them. It is made and tried last, so where clustering is already exact it costs nothing.
 pub fn solve_with_proposal(
     seq: &Sequence,
     cfg: &SolverConfig,
-    proposal: Option<(Vec<u32>, usize)>,
+    proposal: Option<Proposal>,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<(Rig, SolveReport), RigError> {
     validate(cfg)?;
-    if let Some((labels, k)) = &proposal {
-        check_labels(seq, labels, *k)?;
-    }
     let n = seq.vertices;
     let t_count = seq.frame_count;
     let k_req = cfg.bones.min(n);
@@ -188,31 +187,36 @@ pub fn solve_with_proposal(
         bones_requested: cfg.bones,
         ..Default::default()
     };
-    // 1. Motion-aware clustering into at most K rigid parts, from a few split seeds; each
-    //    start runs a short pilot and the best one goes on.
-    let mut chosen: Option<State> = None;
+    // 1. Motion-aware clustering into at most K rigid parts, from a few split seeds, and the
+    //    proposal; each start runs a short pilot and the best one goes on.
     let restarts = cfg.restarts.max(1);
-    let mut proposal = proposal;
-    let starts = restarts + proposal.is_some() as usize;
-    for r in 0..starts {
-        let labels = match proposal.take() {
-            Some((labels, k)) => partition_start(seq, cfg, &samples, labels, k, progress),
-            None => {
-                let seed = cfg.seed.wrapping_add((r + restarts - starts) as u64);
-                init::cluster(seq, &samples, k_req, seed, progress)
-            }
-        };
+    let pilot = if restarts + proposal.is_some() as usize > 1 {
+        cfg.pilot_iterations.min(cfg.iterations)
+    } else {
+        0
+    };
+    let exact = |c: &State| crate::metrics::e_rms_from_sum(c.err, n, t_count, diag) <= EXACT_E_RMS;
+    let mut chosen: Option<State> = None;
+    let consider = |labels: Vec<u32>, chosen: &mut Option<State>, progress: &mut dyn FnMut(Progress)| {
         let mut state = State::from_labels(seq, &labels, diag);
-        let pilot = if starts > 1 { cfg.pilot_iterations.min(cfg.iterations) } else { 0 };
         alternate(seq, cfg, &samples, &mut state, pilot, diag, progress);
-        if chosen.as_ref().map_or(true, |c| state.err < c.err) {
-            chosen = Some(state);
+        if chosen.as_ref().is_none_or(|c| state.err < c.err) {
+            *chosen = Some(state);
         }
-        if chosen
-            .as_ref()
-            .is_some_and(|c| crate::metrics::e_rms_from_sum(c.err, n, t_count, diag) <= EXACT_E_RMS)
-        {
+    };
+    for r in 0..restarts {
+        let labels = init::cluster(seq, &samples, k_req, cfg.seed.wrapping_add(r as u64), progress);
+        consider(labels, &mut chosen, progress);
+        if chosen.as_ref().is_some_and(exact) {
             break;
+        }
+    }
+    if let Some(make) = proposal {
+        if !chosen.as_ref().is_some_and(exact) {
+            let (labels, k) = make()?;
+            check_labels(seq, &labels, k)?;
+            let labels = partition_start(seq, cfg, &samples, labels, k, progress);
+            consider(labels, &mut chosen, progress);
         }
     }
     let mut state = chosen.expect("at least one start");

@@ -166,9 +166,10 @@ fn a_proposal_competes_with_the_clustering_starts() {
     };
     let final_error = |r: &SolveReport| r.e_rms_history.iter().cloned().fold(f64::INFINITY, f64::min);
     let (_, plain) = solve(&seq, &cfg, &mut quiet).unwrap();
-    // A useless proposal (every vertex in one part, scattered labels) is outrun by clustering.
+    // A useless proposal (scattered labels) is outrun by clustering.
     let scattered: Vec<u32> = (0..rest.len() as u32).map(|i| i % 3).collect();
-    let (_, with_bad) = solve_with_proposal(&seq, &cfg, Some((scattered, 3)), &mut quiet).unwrap();
+    let mut bad = || Ok((scattered.clone(), 3));
+    let (_, with_bad) = solve_with_proposal(&seq, &cfg, Some(&mut bad), &mut quiet).unwrap();
     assert!(
         final_error(&with_bad) <= final_error(&plain) * (1.0 + 1e-9),
         "{} vs {}",
@@ -177,10 +178,43 @@ fn a_proposal_competes_with_the_clustering_starts() {
     );
     // The true segments are at least as good a start as clustering's.
     let segments: Vec<u32> = rest.iter().map(|p| (p.x.floor() as u32).min(2)).collect();
-    let (_, with_good) = solve_with_proposal(&seq, &cfg, Some((segments, 3)), &mut quiet).unwrap();
+    let mut good = || Ok((segments.clone(), 3));
+    let (_, with_good) = solve_with_proposal(&seq, &cfg, Some(&mut good), &mut quiet).unwrap();
     assert!(final_error(&with_good) <= final_error(&plain) * (1.0 + 1e-9));
     // Without a proposal it is `solve`.
     let (_, none) = solve_with_proposal(&seq, &cfg, None, &mut quiet).unwrap();
     assert_eq!(none.e_rms_history, plain.e_rms_history);
-    assert!(solve_with_proposal(&seq, &cfg, Some((vec![0; 2], 3)), &mut quiet).is_err());
+    // A proposal that does not fit is refused; a failing one passes its error on.
+    let mut short = || Ok((vec![0; 2], 3));
+    assert!(solve_with_proposal(&seq, &cfg, Some(&mut short), &mut quiet).is_err());
+    let mut failing = || {
+        Err(RigError::InvalidOption {
+            name: "model",
+            reason: "broken".into(),
+        })
+    };
+    assert!(solve_with_proposal(&seq, &cfg, Some(&mut failing), &mut quiet).is_err());
+}
+
+#[test]
+fn no_proposal_is_made_when_clustering_is_exact() {
+    // One rigid motion: clustering's first start is exact, so the proposal is never asked for.
+    let (rest, _) = bending_cylinder(2, 1);
+    let mut frames = Vec::new();
+    for t in 0..6 {
+        let m = Rigid::from_quat_trans(DQuat::from_rotation_y(0.2 * t as f64), DVec3::new(t as f64, 0.0, 0.0));
+        for p in &rest {
+            let v = m.apply(*p);
+            frames.push([v.x as f32, v.y as f32, v.z as f32]);
+        }
+    }
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let mut asked = 0;
+    let mut propose = || {
+        asked += 1;
+        Ok((vec![0; rest.len()], 1))
+    };
+    let (_, report) = solve_with_proposal(&seq, &SolverConfig::default(), Some(&mut propose), &mut quiet).unwrap();
+    assert!(report.e_rms_history.last().unwrap() < &1e-3);
+    assert_eq!(asked, 0);
 }
