@@ -478,7 +478,12 @@ fn run_inspect(args: InspectArgs) -> Result<i32, ConvertError> {
     let (lo, hi) = rigmo::metrics::bbox(&mesh.rest().iter().map(rigmo_converter::driver::to_dvec).collect::<Vec<_>>());
     let graph_nodes = {
         let rest: Vec<glam::DVec3> = mesh.rest().iter().map(rigmo_converter::driver::to_dvec).collect();
-        rigmo::geodesic::SurfaceGraph::new(&rest, &mesh.triangles, 1e-7 * (hi - lo).length()).node_count()
+        rigmo::geodesic::SurfaceGraph::new(
+            &rest,
+            &mesh.triangles,
+            rigmo::geodesic::WELD_TOLERANCE_FRACTION * (hi - lo).length(),
+        )
+        .node_count()
     };
     let degenerate = mesh
         .triangles

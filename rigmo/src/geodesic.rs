@@ -15,6 +15,11 @@ use std::collections::{BinaryHeap, HashMap};
 /// is the contact the mask exists to cut.
 pub const DEFAULT_TAU_FRACTION: f64 = 0.25;
 
+/// Welding tolerance as a fraction of the mesh's size (its bounding-box diagonal, or the
+/// unit cube a network window is normalised into): vertices split at UV seams are joined,
+/// distinct ones are not.
+pub const WELD_TOLERANCE_FRACTION: f64 = 1e-7;
+
 /// Vertex graph over welded positions. Vertex i maps to node `node_of[i]`.
 pub struct SurfaceGraph {
     pub node_of: Vec<u32>,

@@ -1,6 +1,7 @@
 //! Network inputs: normalised windows (frame 0's bounding box centred and scaled into the
 //! unit cube, as the paper does), subdivision of small meshes and farthest point sampling
-//! to the encoder size, neighbour tables (along the surface for meshes, `resample.rs`), bone anchors, batching into tensors; and the procedural training data
+//! to the encoder size, neighbour tables (along the surface for meshes, `resample.rs`),
+//! bone anchors, batching into tensors; and the procedural training data
 //! (random articulated capsule figures with smooth skinning, joint and root motion, and a
 //! little non-rigid wobble).
 

@@ -113,7 +113,7 @@ pub fn influences_on_surface(rest: &[DVec3], triangles: &[[u32; 3]], bones: &[Ga
     }
     let (lo, hi) = crate::metrics::bbox(rest);
     let diagonal = (hi - lo).length();
-    let graph = crate::geodesic::SurfaceGraph::new(rest, triangles, 1e-7 * diagonal);
+    let graph = crate::geodesic::SurfaceGraph::new(rest, triangles, crate::geodesic::WELD_TOLERANCE_FRACTION * diagonal);
     crate::geodesic::rig_weights(
         &graph,
         rest,

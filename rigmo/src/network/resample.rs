@@ -6,13 +6,9 @@
 //! Index letters: i = input vertex, s = sampled (encoder) point, j = neighbour slot,
 //! t = frame.
 
-use crate::geodesic::SurfaceGraph;
+use crate::geodesic::{SurfaceGraph, WELD_TOLERANCE_FRACTION};
 use glam::DVec3;
 use std::collections::HashMap;
-
-/// Welding tolerance for the neighbourhood graph, as a fraction of the unit cube the window
-/// is normalised into: vertices split at UV seams are joined, distinct ones are not.
-const WELD_TOLERANCE: f64 = 1e-7;
 
 /// Subdivision passes at most: each pass has 4× the triangles, so 8 passes take even a
 /// single triangle past any encoder size.
@@ -82,7 +78,8 @@ pub fn geodesic_neighbors(rest: &[[f32; 3]], triangles: &[[u32; 3]], picked: &[u
         .copied()
         .filter(|t| t.iter().all(|&v| (v as usize) < rest.len()))
         .collect();
-    let graph = SurfaceGraph::new(&points, &usable, WELD_TOLERANCE);
+    // The window is normalised into the unit cube, so the fraction is the tolerance.
+    let graph = SurfaceGraph::new(&points, &usable, WELD_TOLERANCE_FRACTION);
     let mut samples_at: Vec<Vec<u32>> = vec![Vec::new(); graph.node_count()];
     for (s, &i) in picked.iter().enumerate() {
         samples_at[graph.node_of[i as usize] as usize].push(s as u32);
