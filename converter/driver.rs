@@ -2,6 +2,7 @@
 //! out. It does no I/O, so tests and fuzzers can call it directly.
 
 use crate::ir::AnimatedMesh;
+use crate::writers::gltf::WeightEncoding;
 use crate::ConvertError;
 use glam::DVec3;
 use rigmo::metrics::{chamfer_frame, chamfer_normalisation, ErrorAccumulator, Metrics};
@@ -14,6 +15,9 @@ pub struct ConvertOptions {
     pub solver: SolverConfig,
     /// Frames the Chamfer distances are averaged over (evenly spaced); 0 = every frame.
     pub chamfer_frames: usize,
+    /// The weight encoding the rig is written with: the rig's weights are rounded to it
+    /// and its transforms refitted, so the reported error is the file's.
+    pub weights: WeightEncoding,
 }
 
 impl Default for ConvertOptions {
@@ -21,9 +25,14 @@ impl Default for ConvertOptions {
         ConvertOptions {
             solver: SolverConfig::default(),
             chamfer_frames: 20,
+            weights: WeightEncoding::default(),
         }
     }
 }
+
+/// Transform steps after the weights are rounded to the file's encoding. One sweep takes
+/// the transforms most of the way back to a fit; a second is cheap next to any solve.
+const QUANTIZED_REFIT_SWEEPS: usize = 2;
 
 /// How the RigMo network's bones start the solver.
 #[derive(Clone, Copy, Debug, PartialEq, Eq)]
@@ -99,6 +108,7 @@ pub fn convert_with(
             rigmo::solver::solve_with_proposal(&seq, &opts.solver, Some(&mut propose), progress).map_err(rig_err)?
         }
     };
+    let rig = rigmo::solver::quantize_rig(&seq, rig, opts.weights.scale(), QUANTIZED_REFIT_SWEEPS);
     let seconds_solve = started.elapsed().as_secs_f64();
     let started = Instant::now();
     let metrics = measure(mesh, &rest, &rig, opts.chamfer_frames);

@@ -9,7 +9,7 @@ pub mod report;
 pub mod settings;
 pub mod writers;
 
-pub use driver::{convert, ConvertOptions, Converted};
+pub use driver::{convert, convert_with, ConvertOptions, Converted, NetworkStart};
 pub use error::{exit_code, ConvertError};
 pub use ir::{AnimatedMesh, SourceInfo};
 pub use settings::Settings;

@@ -119,6 +119,7 @@ impl Settings {
         ConvertOptions {
             solver: self.solver.clone(),
             chamfer_frames: self.chamfer_frames,
+            weights: self.weights,
         }
     }
 

@@ -371,6 +371,7 @@ fn run_bench(args: BenchArgs) -> Result<i32, ConvertError> {
                 ..SolverConfig::default()
             },
             chamfer_frames: args.chamfer_frames,
+            ..ConvertOptions::default()
         };
         let c = match convert(&mesh, &opts, &mut |_| {}) {
             Ok(c) => c,

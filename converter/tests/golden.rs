@@ -161,3 +161,54 @@ fn every_golden_folder_has_a_test() {
     names.sort();
     assert_eq!(names, ["flag_md2", "fox_walk", "morphcube", "riggedsimple", "riggedsimple_abc"]);
 }
+
+/// The shipped network's feed-forward rig (`--init network-weights --iterations 0`) gives
+/// some bones ill-conditioned motions that cancel through tiny weights; rounding the weights
+/// to the file's integers used to break the cancellation (an independent evaluator scored
+/// the file 0.13 where the rig in memory had 0.0000). The file must carry the rig as
+/// reported, in both weight encodings.
+#[test]
+fn the_network_rig_is_what_its_file_carries() -> anyhow::Result<()> {
+    use rigmo_converter::writers::gltf::WeightEncoding;
+    let models = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../models");
+    let cfg: rigmo::network::Config = serde_json::from_slice(&std::fs::read(models.join("rigmo-cpu.json"))?)?;
+    let model = rigmo::network::infer::load(&models.join("rigmo-cpu.safetensors"), &cfg)?;
+    let dir = golden_dir().join("morphcube");
+    let mesh = read_input(
+        &dir.join("anim.pc2"),
+        &ReadOptions {
+            mesh: None,
+            animation: None,
+            abc_path: None,
+            fps: Some(24.0),
+        },
+    )?;
+    for weights in [WeightEncoding::U16, WeightEncoding::U8] {
+        let opts = ConvertOptions {
+            solver: rigmo::SolverConfig {
+                iterations: 0,
+                ..Default::default()
+            },
+            weights,
+            ..Default::default()
+        };
+        let c = rigmo_converter::convert_with(&mesh, &opts, Some((&model, rigmo_converter::NetworkStart::Weights)), &mut |_| {})?;
+        let glb = write_glb(
+            &mesh,
+            &c.rest,
+            &c.rig,
+            &GltfOptions {
+                weights,
+                ..Default::default()
+            },
+        );
+        let e = e_rms(&mesh.frames, mesh.vertices, &evaluate_glb(&glb)?);
+        println!("{weights:?}: file {e:.6}, rig {:.6}", c.metrics.e_rms);
+        assert!(
+            (e - c.metrics.e_rms).abs() < 1e-3 + 1e-3 * e,
+            "{weights:?}: file {e} vs rig {}",
+            c.metrics.e_rms
+        );
+    }
+    Ok(())
+}

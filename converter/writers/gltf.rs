@@ -28,6 +28,16 @@ pub enum WeightEncoding {
     U8,
 }
 
+impl WeightEncoding {
+    /// What the integer weights of a vertex sum to.
+    pub fn scale(self) -> u32 {
+        match self {
+            WeightEncoding::U16 => 65535,
+            WeightEncoding::U8 => 255,
+        }
+    }
+}
+
 #[derive(Clone, Debug, Default)]
 pub struct GltfOptions {
     pub weights: WeightEncoding,
@@ -141,31 +151,11 @@ pub fn vertex_normals(rest: &[DVec3], triangles: &[[u32; 3]]) -> Vec<[f32; 3]> {
         .collect()
 }
 
-/// Quantises weights that sum to one into integers summing exactly to `scale`; the
-/// rounding remainder goes to the largest weight.
-pub fn quantize_weights(weights: &[f64; 4], scale: u32) -> [u32; 4] {
-    let mut q = [0u32; 4];
-    for (o, w) in q.iter_mut().zip(weights) {
-        *o = (w.max(0.0) * scale as f64).round() as u32;
-    }
-    let sum: i64 = q.iter().map(|v| *v as i64).sum();
-    let largest = (0..4)
-        .max_by(|&a, &b| {
-            weights[a]
-                .partial_cmp(&weights[b])
-                .unwrap_or(std::cmp::Ordering::Equal)
-                .then(b.cmp(&a))
-        })
-        .unwrap();
-    q[largest] = (q[largest] as i64 + scale as i64 - sum).max(0) as u32;
-    q
-}
-
 /// The joint and quantised weight of each influence slot. Joint 0 is the root; bone k is
 /// joint k + 1; empty slots point at joint 0. Both skinned writers use these, so glTF and
 /// USD carry the same weights.
 pub(crate) fn skin_slots(inf: &rigmo::Influences, scale: u32) -> ([u32; 4], [u32; 4]) {
-    let q = quantize_weights(&inf.weights, scale);
+    let q = rigmo::skinning::quantize_weights(&inf.weights, scale);
     let mut joints = [0u32; 4];
     for slot in 0..4 {
         if q[slot] > 0 {
@@ -273,11 +263,7 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
     let mut joint_bytes = Vec::with_capacity(n * 8);
     let mut weight_bytes = Vec::with_capacity(n * 8);
     for inf in &rig.influences {
-        let scale = match opts.weights {
-            WeightEncoding::U16 => 65535,
-            WeightEncoding::U8 => 255,
-        };
-        let (joints, q) = skin_slots(inf, scale);
+        let (joints, q) = skin_slots(inf, opts.weights.scale());
         for slot in 0..4 {
             let joint = joints[slot];
             if joints_u16 {
@@ -436,23 +422,4 @@ pub fn write_gltf_separate(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts:
     let mut text = serde_json::to_vec_pretty(&doc).expect("glTF JSON serialises");
     text.push(b'\n');
     (text, bin)
-}
-
-#[cfg(test)]
-mod tests {
-    use super::*;
-
-    #[test]
-    fn quantized_weights_sum_exactly() {
-        for w in [
-            [1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0, 0.0],
-            [0.5, 0.25, 0.125, 0.125],
-            [0.9999, 0.0001, 0.0, 0.0],
-        ] {
-            for scale in [255, 65535] {
-                let q = quantize_weights(&w, scale);
-                assert_eq!(q.iter().sum::<u32>(), scale, "{w:?}");
-            }
-        }
-    }
 }

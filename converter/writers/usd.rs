@@ -122,10 +122,7 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &UsdOptions) 
         }
     }
 
-    let scale = match opts.weights {
-        WeightEncoding::U16 => 65535,
-        WeightEncoding::U8 => 255,
-    };
+    let scale = opts.weights.scale();
     let mut joint_indices = Vec::with_capacity(rest.len() * 4);
     let mut joint_weights = Vec::with_capacity(rest.len() * 4);
     for inf in &rig.influences {

@@ -113,6 +113,41 @@ pub fn canonical_influences(inf: &Influences) -> Influences {
     out
 }
 
+/// Quantises weights that sum to one into integers summing exactly to `scale`; the
+/// rounding remainder goes to the largest weight.
+pub fn quantize_weights(weights: &[f64; 4], scale: u32) -> [u32; 4] {
+    let mut q = [0u32; 4];
+    for (o, w) in q.iter_mut().zip(weights) {
+        *o = (w.max(0.0) * scale as f64).round() as u32;
+    }
+    let sum: i64 = q.iter().map(|v| *v as i64).sum();
+    let largest = (0..4)
+        .max_by(|&a, &b| {
+            weights[a]
+                .partial_cmp(&weights[b])
+                .unwrap_or(std::cmp::Ordering::Equal)
+                .then(b.cmp(&a))
+        })
+        .unwrap();
+    q[largest] = (q[largest] as i64 + scale as i64 - sum).max(0) as u32;
+    q
+}
+
+/// The influences as a file with integer weights summing to `scale` carries them (255 for
+/// 8-bit, 65535 for 16-bit): weights rounded by [`quantize_weights`], slots that round to
+/// zero dropped, in canonical order. Applying it twice changes nothing.
+pub fn quantize_influences(inf: &Influences, scale: u32) -> Influences {
+    let q = quantize_weights(&inf.weights, scale);
+    let mut out = Influences::default();
+    for slot in 0..MAX_INFLUENCES {
+        if q[slot] > 0 {
+            out.bones[slot] = inf.bones[slot];
+            out.weights[slot] = q[slot] as f64 / scale as f64;
+        }
+    }
+    canonical_influences(&out)
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -149,5 +184,32 @@ mod tests {
         normalize_weights(&mut w, 2, 1e-8);
         assert_eq!(&w[..2], &[0.0, 0.0]);
         assert!((w[2] - 0.25).abs() < 1e-8);
+    }
+
+    #[test]
+    fn quantized_weights_sum_exactly() {
+        for w in [
+            [1.0 / 3.0, 1.0 / 3.0, 1.0 / 3.0, 0.0],
+            [0.5, 0.25, 0.125, 0.125],
+            [0.9999, 0.0001, 0.0, 0.0],
+        ] {
+            for scale in [255, 65535] {
+                let q = quantize_weights(&w, scale);
+                assert_eq!(q.iter().sum::<u32>(), scale, "{w:?}");
+            }
+        }
+    }
+
+    #[test]
+    fn quantized_influences_are_idempotent_and_drop_tiny_slots() {
+        let mut inf = Influences::default();
+        inf.bones = [3, 7, 1, 0];
+        inf.weights = [0.7, 0.3 - 1e-7, 1e-7, 0.0];
+        for scale in [255, 65535] {
+            let q = quantize_influences(&inf, scale);
+            assert_eq!(q.count(), 2, "{q:?}");
+            assert!((q.weights.iter().sum::<f64>() - 1.0).abs() < 1e-12);
+            assert_eq!(quantize_influences(&q, scale), q);
+        }
     }
 }

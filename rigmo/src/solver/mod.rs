@@ -239,6 +239,26 @@ fn finish(seq: &Sequence, state: State, mut report: SolveReport, k_req: usize, d
     (Rig::from_world_tracks(bones, influences, root, &world), report)
 }
 
+/// The rig as a file with integer weights carries it: every vertex's weights rounded to
+/// sum to `scale` (255 or 65535), then the transforms refitted to those weights by
+/// `sweeps` transform steps, so the error rigmo reports is the error of the file.
+/// Without the refit, bones that cancel each other through tiny weights (for example
+/// ±10⁴-diagonal motions of a bone weighted 1e-7) stop cancelling once a weight rounds to
+/// zero. Each sweep lowers the error for the rounded weights; the Gaussians are kept.
+pub fn quantize_rig(seq: &Sequence, rig: Rig, scale: u32, sweeps: usize) -> Rig {
+    let k = rig.bone_count();
+    let influences: Vec<Influences> = rig
+        .influences
+        .iter()
+        .map(|inf| crate::skinning::quantize_influences(inf, scale))
+        .collect();
+    let mut world: Vec<Rigid> = (0..rig.frame_count()).flat_map(|t| rig.bone_transforms(t)).collect();
+    for _ in 0..sweeps {
+        transforms::update(seq, &influences, &mut world, k);
+    }
+    Rig::from_world_tracks(rig.bones, influences, rig.root, &world)
+}
+
 /// Solves from given initial weights (for example the RigMo network's Gaussian skinning)
 /// instead of clustering: transforms are fitted to them, then the same alternation,
 /// pruning and Gaussian fitting as [`solve`] run.

@@ -218,3 +218,46 @@ fn no_proposal_is_made_when_clustering_is_exact() {
     assert!(report.e_rms_history.last().unwrap() < &1e-3);
     assert_eq!(asked, 0);
 }
+
+#[test]
+fn quantize_rig_refits_the_transforms_to_the_rounded_weights() {
+    let (rest, frames) = bending_cylinder(3, 30);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let cfg = SolverConfig {
+        bones: 4,
+        iterations: 5,
+        ..Default::default()
+    };
+    let (rig, _) = solve(&seq, &cfg, &mut quiet).unwrap();
+    let error = |r: &Rig| {
+        let mut acc = crate::metrics::ErrorAccumulator::new(&rest);
+        for t in 0..seq.frame_count {
+            let truth: Vec<DVec3> = (0..rest.len()).map(|i| seq.pos(t, i)).collect();
+            acc.add_frame(&truth, &r.deform(&rest, t));
+        }
+        acc.e_rms()
+    };
+    for scale in [255u32, 65535] {
+        let rounded: Vec<Influences> = rig
+            .influences
+            .iter()
+            .map(|inf| crate::skinning::quantize_influences(inf, scale))
+            .collect();
+        let naive = Rig {
+            influences: rounded.clone(),
+            ..rig.clone()
+        };
+        let refitted = quantize_rig(&seq, rig.clone(), scale, 2);
+        assert_eq!(refitted.influences, rounded, "scale {scale}: weights are the rounded ones");
+        let (e_naive, e_refit) = (error(&naive), error(&refitted));
+        println!(
+            "scale {scale}: rounded only {e_naive:.6}, refitted {e_refit:.6}, unrounded {:.6}",
+            error(&rig)
+        );
+        assert!(e_refit <= e_naive + 1e-12, "scale {scale}: refit {e_refit} > rounded {e_naive}");
+        if scale == 255 {
+            // 1/255 steps move the blends enough that the refit must win something back.
+            assert!(e_refit < 0.95 * e_naive, "8-bit: refit {e_refit} vs rounded {e_naive}");
+        }
+    }
+}
