@@ -38,10 +38,12 @@ pub struct Cli {
 pub enum Command {
     /// Convert one cache to a skinned asset, or every asset below a folder (batch mode).
     ///
-    /// The rig is found by the per-sequence solver: motion-aware clustering into rigid
-    /// parts (or, with --init network, the RigMo network's Gaussian bones), then
-    /// alternating closed-form weight (simplex least squares, at most --max-influences per
-    /// vertex) and transform (weighted Procrustes) steps.
+    /// The rig is found by the per-sequence solver: a start (by default the best of
+    /// motion-aware clustering into rigid parts and the RigMo network's partition; see
+    /// --init), then alternating closed-form weight (simplex least squares, at most
+    /// --max-influences per vertex) and transform (weighted Procrustes) steps. The weights
+    /// are then rounded to the file's encoding (--weights) and the transforms refitted to
+    /// them, so the reported error is the file's.
     #[command(after_help = AFTER_HELP)]
     Convert(ConvertArgs),
     /// Print what a reader sees in a cache: vertices, frames, fps, bounding box, topology.

@@ -261,7 +261,8 @@ pub fn quantize_rig(seq: &Sequence, rig: Rig, scale: u32, sweeps: usize) -> Rig 
 
 /// Solves from given initial weights (for example the RigMo network's Gaussian skinning)
 /// instead of clustering: transforms are fitted to them, then the same alternation,
-/// pruning and Gaussian fitting as [`solve`] run.
+/// pruning and Gaussian fitting as [`solve`] run. With more than `cfg.bones` bones, the
+/// heaviest `cfg.bones` are kept; with fewer, fewer are used.
 /// `influences`: [N] over `k` bones.
 pub fn solve_from_influences(
     seq: &Sequence,
@@ -279,6 +280,11 @@ pub fn solve_from_influences(
             reason: format!("{} rows over {k} bones for {n} vertices", influences.len()),
         });
     }
+    let (influences, k) = if k > cfg.bones {
+        (keep_heaviest_bones(seq.rest, &influences, k, cfg.bones), cfg.bones)
+    } else {
+        (influences, k)
+    };
     let diag = seq.diagonal();
     let samples = sample_frames(t_count, cfg.sample_frames);
     let labels: Vec<u32> = influences.iter().map(crate::skinning::strongest_bone).collect();
@@ -291,6 +297,60 @@ pub fn solve_from_influences(
         State::start(seq, influences, world, k, diag),
         progress,
     ))
+}
+
+/// Keeps the `keep` bones with the most total weight (of equal ones, the lower index) and
+/// renumbers them 0..keep in their order. Each vertex keeps its weights on them,
+/// renormalised; a vertex with none goes wholly to the kept bone whose weighted rest-pose
+/// centroid is nearest. The alternation afterwards re-solves every weight, so this only
+/// has to be a sensible start. `influences`: [N] over `k` bones.
+fn keep_heaviest_bones(rest: &[DVec3], influences: &[Influences], k: usize, keep: usize) -> Vec<Influences> {
+    let mut mass = vec![0.0f64; k];
+    let mut sum = vec![DVec3::ZERO; k];
+    for (p, inf) in rest.iter().zip(influences) {
+        for (b, w) in inf.iter() {
+            mass[b as usize] += w;
+            sum[b as usize] += w * *p;
+        }
+    }
+    let mut order: Vec<usize> = (0..k).collect();
+    order.sort_by(|&a, &b| mass[b].total_cmp(&mass[a]).then(a.cmp(&b)));
+    let mut kept: Vec<usize> = order[..keep.min(k)].to_vec();
+    kept.sort_unstable();
+    let mut new_index = vec![u32::MAX; k];
+    for (j, &b) in kept.iter().enumerate() {
+        new_index[b] = j as u32;
+    }
+    let centroid: Vec<DVec3> = kept
+        .iter()
+        .map(|&b| if mass[b] > 0.0 { sum[b] / mass[b] } else { DVec3::ZERO })
+        .collect();
+    rest.iter()
+        .zip(influences)
+        .map(|(p, inf)| {
+            let mut out = Influences::default();
+            let mut total = 0.0;
+            for (slot, (b, w)) in inf.iter().filter(|(b, _)| new_index[*b as usize] != u32::MAX).enumerate() {
+                out.bones[slot] = new_index[b as usize];
+                out.weights[slot] = w;
+                total += w;
+            }
+            if total > 0.0 {
+                out.weights.iter_mut().for_each(|w| *w /= total);
+                crate::skinning::canonical_influences(&out)
+            } else {
+                let nearest = (0..kept.len())
+                    .min_by(|&a, &b| {
+                        centroid[a]
+                            .distance_squared(*p)
+                            .total_cmp(&centroid[b].distance_squared(*p))
+                            .then(a.cmp(&b))
+                    })
+                    .unwrap_or(0);
+                Influences::one_hot(nearest as u32)
+            }
+        })
+        .collect()
 }
 
 /// Solves from a partition of the vertices into at most `k` parts (for example each

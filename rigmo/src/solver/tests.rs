@@ -261,3 +261,42 @@ fn quantize_rig_refits_the_transforms_to_the_rounded_weights() {
         }
     }
 }
+
+#[test]
+fn weights_over_more_bones_than_requested_keep_the_heaviest() {
+    let (rest, frames) = bending_cylinder(3, 30);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    // Eight bones along the length; the two end bones are light (they hold 10% of their
+    // slice, the neighbour 90%), so three of the six heavy ones are kept.
+    let slice = |x: f64| ((x / 3.0 * 8.0) as u32).min(7);
+    let influences: Vec<Influences> = rest
+        .iter()
+        .map(|p| {
+            let b = slice(p.x);
+            let mut inf = Influences::one_hot(b);
+            if b == 0 || b == 7 {
+                inf.bones = [if b == 0 { 1 } else { 6 }, b, 0, 0];
+                inf.weights = [0.9, 0.1, 0.0, 0.0];
+            }
+            inf
+        })
+        .collect();
+    let cfg = SolverConfig {
+        bones: 3,
+        iterations: 10,
+        ..Default::default()
+    };
+    let (rig, report) = solve_from_influences(&seq, &cfg, influences.clone(), 8, &mut quiet).unwrap();
+    assert!(rig.bone_count() <= 3 && report.bones_used <= 3, "{} bones", rig.bone_count());
+    assert!(rig
+        .influences
+        .iter()
+        .all(|inf| inf.iter().all(|(b, _)| (b as usize) < rig.bone_count())));
+    let kept = keep_heaviest_bones(&rest, &influences, 8, 3);
+    assert!(kept.iter().all(|inf| inf.count() >= 1 && inf.iter().all(|(b, _)| b < 3)));
+    assert!(kept.iter().all(|inf| (inf.weights.iter().sum::<f64>() - 1.0).abs() < 1e-12));
+    // Vertices whose bones were all dropped went to the nearest kept bone; ten iterations
+    // from there fit the three-segment bend.
+    let e = report.e_rms_history.last().copied().unwrap();
+    assert!(e < 5.0, "E_RMS {e}");
+}
