@@ -560,6 +560,22 @@ pub(crate) fn bad_arg(path: &Path, reason: &str) -> ConvertError {
 const SHIPPED_WEIGHTS: &[u8] = include_bytes!("../../models/rigmo-cpu.safetensors");
 const SHIPPED_CONFIG: &[u8] = include_bytes!("../../models/rigmo-cpu.json");
 
+/// [`network_or_shipped`], loaded once per process and model: a batch converts every
+/// asset with the same weights, so it loads (and checks) them once. Failures are not
+/// kept, so each asset that needs a broken model reports the error itself.
+fn cached_network(path: Option<&Path>) -> Result<std::sync::Arc<rigmo::network::RigMoVae>, ConvertError> {
+    type Cache = std::sync::Mutex<Vec<(Option<PathBuf>, std::sync::Arc<rigmo::network::RigMoVae>)>>;
+    static LOADED: std::sync::OnceLock<Cache> = std::sync::OnceLock::new();
+    let cache = LOADED.get_or_init(Default::default);
+    let key = path.map(Path::to_path_buf);
+    if let Some((_, model)) = cache.lock().unwrap_or_else(|e| e.into_inner()).iter().find(|(k, _)| *k == key) {
+        return Ok(model.clone());
+    }
+    let model = std::sync::Arc::new(network_or_shipped(path)?);
+    cache.lock().unwrap_or_else(|e| e.into_inner()).push((key, model.clone()));
+    Ok(model)
+}
+
 /// `path`'s network, or the shipped one for `None`.
 pub(crate) fn network_or_shipped(path: Option<&Path>) -> Result<rigmo::network::RigMoVae, ConvertError> {
     if let Some(p) = path {
@@ -692,13 +708,13 @@ pub(crate) fn convert_asset(
         tracing::warn!("{}: {w}", mesh.source.path.display());
     }
     let network = match settings.network_start() {
-        Some(start) => Some((network_or_shipped(settings.model.as_deref())?, start)),
+        Some(start) => Some((cached_network(settings.model.as_deref())?, start)),
         None => None,
     };
     let converted = rigmo_converter::driver::convert_with(
         &mesh,
         &settings.convert_options(),
-        network.as_ref().map(|(model, start)| (model, *start)),
+        network.as_ref().map(|(model, start)| (model.as_ref(), *start)),
         progress,
     )?;
     let t1 = Instant::now();
