@@ -6,7 +6,7 @@ use super::qp::simplex_qp;
 use super::{Sequence, SolverConfig};
 use crate::math::Rigid;
 use crate::skinning::{canonical_influences, Influences, MAX_INFLUENCES};
-use glam::DVec3;
+use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 
 struct Scratch {
@@ -15,16 +15,71 @@ struct Scratch {
     gram: Vec<f64>,
     rhs: Vec<f64>,
     w: Vec<f64>,
-    x: Vec<DVec3>,
     qp: Vec<f64>,
     sub_gram: Vec<f64>,
     sub_rhs: Vec<f64>,
+}
+
+/// Sums over all frames for a pair of bones (j, l), shared by every vertex's normal
+/// equations: with x_tj = R_tj p + t_tj, `Σ_t x_tj·x_tl = p·(A p) + p·u + s` for
+/// `A = Σ_t R_tjᵀ R_tl`, `u = Σ_t (R_tjᵀ t_tl + R_tlᵀ t_tj)` and `s = Σ_t t_tj·t_tl`.
+/// Building them costs K²·T once per step instead of T·m² per vertex.
+struct PairMoments {
+    k: usize,
+    /// [K, K], row j.
+    a: Vec<DMat3>,
+    u: Vec<DVec3>,
+    s: Vec<f64>,
+}
+
+impl PairMoments {
+    fn new(world: &[Rigid], k: usize, frames: usize) -> Self {
+        let rows: Vec<(Vec<DMat3>, Vec<DVec3>, Vec<f64>)> = (0..k)
+            .into_par_iter()
+            .map(|j| {
+                let mut a = vec![DMat3::ZERO; k];
+                let mut u = vec![DVec3::ZERO; k];
+                let mut s = vec![0.0; k];
+                for t in 0..frames {
+                    let mj = &world[t * k + j];
+                    let rjt = mj.rot.transpose();
+                    for l in 0..k {
+                        let ml = &world[t * k + l];
+                        a[l] += rjt * ml.rot;
+                        u[l] += rjt * ml.trans + ml.rot.transpose() * mj.trans;
+                        s[l] += mj.trans.dot(ml.trans);
+                    }
+                }
+                (a, u, s)
+            })
+            .collect();
+        let mut out = PairMoments {
+            k,
+            a: Vec::with_capacity(k * k),
+            u: Vec::with_capacity(k * k),
+            s: Vec::with_capacity(k * k),
+        };
+        for (a, u, s) in rows {
+            out.a.extend(a);
+            out.u.extend(u);
+            out.s.extend(s);
+        }
+        out
+    }
+
+    /// Σ_t x_tj·x_tl for the rest point `p`.
+    #[inline]
+    fn gram(&self, j: usize, l: usize, p: DVec3) -> f64 {
+        let idx = j * self.k + l;
+        p.dot(self.a[idx] * p) + p.dot(self.u[idx]) + self.s[idx]
+    }
 }
 
 /// Updates `influences` in place; returns each vertex's squared error Σ_t |v − v̂|².
 pub fn update(seq: &Sequence, samples: &[usize], world: &[Rigid], k: usize, cfg: &SolverConfig, influences: &mut [Influences]) -> Vec<f64> {
     let keep = cfg.max_influences.min(MAX_INFLUENCES);
     let extra = cfg.candidates.min(k);
+    let moments = PairMoments::new(world, k, seq.frame_count);
     influences
         .par_iter_mut()
         .enumerate()
@@ -35,12 +90,11 @@ pub fn update(seq: &Sequence, samples: &[usize], world: &[Rigid], k: usize, cfg:
                 gram: Vec::new(),
                 rhs: Vec::new(),
                 w: Vec::new(),
-                x: Vec::new(),
                 qp: Vec::new(),
                 sub_gram: Vec::new(),
                 sub_rhs: Vec::new(),
             },
-            |s, (i, inf)| solve_vertex(seq, samples, world, k, keep, extra, i, inf, s),
+            |s, (i, inf)| solve_vertex(seq, samples, world, &moments, k, keep, extra, i, inf, s),
         )
         .collect()
 }
@@ -50,6 +104,7 @@ fn solve_vertex(
     seq: &Sequence,
     samples: &[usize],
     world: &[Rigid],
+    moments: &PairMoments,
     k: usize,
     keep: usize,
     extra: usize,
@@ -84,31 +139,26 @@ fn solve_vertex(
     s.cands.sort_unstable();
     let m = s.cands.len();
 
-    // Normal equations over all frames: G_jl = Σ_t x_j·x_l, h_j = Σ_t x_j·v, c = Σ_t |v|².
+    // Normal equations over all frames: G_jl = Σ_t x_j·x_l (from the pair moments),
+    // h_j = Σ_t x_j·v, c = Σ_t |v|².
     s.gram.clear();
     s.gram.resize(m * m, 0.0);
+    for j in 0..m {
+        for l in j..m {
+            let g = moments.gram(s.cands[j] as usize, s.cands[l] as usize, p);
+            s.gram[j * m + l] = g;
+            s.gram[l * m + j] = g;
+        }
+    }
     s.rhs.clear();
     s.rhs.resize(m, 0.0);
-    s.x.clear();
-    s.x.resize(m, DVec3::ZERO);
     let mut c = 0.0;
     for t in 0..seq.frame_count {
         let v = seq.pos(t, i);
         c += v.length_squared();
-        for (j, &b) in s.cands.iter().enumerate() {
-            s.x[j] = world[t * k + b as usize].apply(p);
-        }
-        for j in 0..m {
-            let xj = s.x[j];
-            s.rhs[j] += xj.dot(v);
-            for l in j..m {
-                s.gram[j * m + l] += xj.dot(s.x[l]);
-            }
-        }
-    }
-    for j in 0..m {
-        for l in 0..j {
-            s.gram[j * m + l] = s.gram[l * m + j];
+        let frame = &world[t * k..(t + 1) * k];
+        for (h, &b) in s.rhs.iter_mut().zip(&s.cands) {
+            *h += frame[b as usize].apply(p).dot(v);
         }
     }
     s.w.clear();
