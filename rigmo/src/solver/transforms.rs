@@ -6,7 +6,7 @@
 use super::Sequence;
 use crate::math::{ProcrustesSums, Rigid};
 use crate::skinning::Influences;
-use glam::DVec3;
+use glam::{DMat3, DVec3};
 use rayon::prelude::*;
 
 /// Motions for hard (one-hot) labels over all frames: [T, K].
@@ -51,9 +51,61 @@ fn frame_residual(seq: &Sequence, t: usize, recon: &[DVec3]) -> f64 {
     recon.iter().enumerate().map(|(i, r)| (seq.pos(t, i) - *r).length_squared()).sum()
 }
 
+/// A bone's frame-independent sums over its support for one transform step (the weights
+/// do not change within it): Σ w², Σ w² p, Σ w² p pᵀ and Σ w² |p|².
+struct SupportMoments {
+    w2: f64,
+    p: DVec3,
+    ppt: DMat3,
+    pp: f64,
+}
+
+impl SupportMoments {
+    fn new(rest: &[DVec3], support: &[(u32, f64)]) -> Self {
+        let mut m = SupportMoments {
+            w2: 0.0,
+            p: DVec3::ZERO,
+            ppt: DMat3::ZERO,
+            pp: 0.0,
+        };
+        for &(i, w) in support {
+            let p = rest[i as usize];
+            let w2 = w * w;
+            m.w2 += w2;
+            m.p += w2 * p;
+            m.ppt += DMat3::from_cols(w2 * p.x * p, w2 * p.y * p, w2 * p.z * p);
+            m.pp += w2 * p.length_squared();
+        }
+        m
+    }
+
+    /// The residual-step sums of `ProcrustesSums::add_weighted_target` over the support,
+    /// with targets q_i = r_i + w_i·old(p_i): the `old` part comes from the moments, so
+    /// only Σ w r and Σ w p rᵀ (`wr`, `wprt`, r = what the rig leaves unexplained) are
+    /// summed per frame.
+    fn sums(&self, old: &Rigid, wr: DVec3, wprt: &[[f64; 3]; 3]) -> ProcrustesSums {
+        // Σ w² p (R p + t)ᵀ = (Σ w² p pᵀ) Rᵀ + (Σ w² p) tᵀ; column c of the product is row c of R.
+        let prt = self.ppt * old.rot.transpose();
+        let mut sum_pyt = *wprt;
+        for (a, row) in sum_pyt.iter_mut().enumerate() {
+            for (c, v) in row.iter_mut().enumerate() {
+                *v += prt.col(c)[a] + self.p[a] * old.trans[c];
+            }
+        }
+        ProcrustesSums {
+            weight: self.w2,
+            sum_p: self.p,
+            sum_y: wr + old.rot * self.p + self.w2 * old.trans,
+            sum_pyt,
+            sum_pp: self.pp,
+        }
+    }
+}
+
 /// One sweep over bones in every frame; returns Σ_{t,i} |v − v̂|² after the update.
 pub fn update(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize) -> f64 {
     let support = supports(influences, k);
+    let moments: Vec<SupportMoments> = support.iter().map(|sup| SupportMoments::new(seq.rest, sup)).collect();
     let errors: Vec<f64> = world
         .par_chunks_mut(k)
         .enumerate()
@@ -66,18 +118,27 @@ pub fn update(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k:
                         continue;
                     }
                     let old = frame[b];
-                    let mut sums = ProcrustesSums::default();
+                    let mut wr = DVec3::ZERO;
+                    let mut wprt = [[0.0; 3]; 3];
                     for &(i, w) in sup {
                         let i = i as usize;
+                        let r = w * (seq.pos(t, i) - recon[i]);
                         let p = seq.rest[i];
-                        let q = seq.pos(t, i) - recon[i] + w * old.apply(p);
-                        sums.add_weighted_target(w, p, q);
+                        wr += r;
+                        for (row, pa) in wprt.iter_mut().zip([p.x, p.y, p.z]) {
+                            row[0] += pa * r.x;
+                            row[1] += pa * r.y;
+                            row[2] += pa * r.z;
+                        }
                     }
-                    let Some(new) = sums.solve(&old.rot) else { continue };
+                    let Some(new) = moments[b].sums(&old, wr, &wprt).solve(&old.rot) else {
+                        continue;
+                    };
+                    let d_rot = new.rot - old.rot;
+                    let d_trans = new.trans - old.trans;
                     for &(i, w) in sup {
                         let i = i as usize;
-                        let p = seq.rest[i];
-                        recon[i] += w * (new.apply(p) - old.apply(p));
+                        recon[i] += w * (d_rot * seq.rest[i] + d_trans);
                     }
                     frame[b] = new;
                 }
