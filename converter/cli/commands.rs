@@ -158,7 +158,7 @@ pub struct SettingsArgs {
     /// Influences per vertex (1-4). [default: 4]
     #[arg(long)]
     pub max_influences: Option<usize>,
-    /// Maximum solver iterations. [default: 30]
+    /// Maximum solver iterations; the solve stops earlier once --tolerance says it has converged. [default: 60]
     #[arg(long)]
     pub iterations: Option<usize>,
     /// Stop when E_RMS improves by less than this fraction for --patience iterations. [default: 0.001]

@@ -53,7 +53,10 @@ impl Default for SolverConfig {
         SolverConfig {
             bones: 32,
             max_influences: 4,
-            iterations: 30,
+            // The alternation still gains 0.2-0.5% per iteration at 30 on most real
+            // sequences (E_RMS 10-22% lower at 60 on the shared ones that do not stop
+            // earlier); the tolerance ends the solve sooner where it has converged.
+            iterations: 60,
             tolerance: 1e-3,
             patience: 3,
             seed: 0,
