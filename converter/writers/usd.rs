@@ -256,6 +256,17 @@ mod bridge {
 
     const AUTHOR_PY: &std::ffi::CStr = pyo3::ffi::c_str!(include_str!("usd_author.py"));
 
+    /// Runs `f` with the interpreter, one thread at a time. OpenUSD builds its singletons
+    /// (plugin registry, asset resolver) on first use and drops the GIL while doing so; two
+    /// batch jobs authoring their first stages at once then deadlocked (one waiting for the
+    /// GIL inside the registry's construction, the other holding the GIL and waiting for
+    /// that construction). The lock is always taken before the GIL, never while holding it.
+    fn with_python<R>(f: impl for<'py> FnOnce(Python<'py>) -> R) -> R {
+        static USD: std::sync::Mutex<()> = std::sync::Mutex::new(());
+        let _one_at_a_time = USD.lock().unwrap_or_else(|e| e.into_inner());
+        Python::attach(f)
+    }
+
     fn install_hint() -> String {
         format!(
             "USD output needs OpenUSD's Python bindings (PyPI usd-core) in the Python rigmo was built with ({}): \
@@ -288,7 +299,7 @@ mod bridge {
     }
 
     pub fn check() -> Result<(), String> {
-        Python::attach(|py| load(py).map(|_| ()))
+        with_python(|py| load(py).map(|_| ()))
     }
 
     fn describe(py: Python<'_>, e: PyErr) -> String {
@@ -311,7 +322,7 @@ mod bridge {
     }
 
     pub fn author(path: &Path, s: &UsdScene) -> Result<(), String> {
-        Python::attach(|py| {
+        with_python(|py| {
             let module = load(py)?;
             let run = || -> PyResult<()> {
                 let d = PyDict::new(py);
@@ -341,7 +352,7 @@ mod bridge {
     }
 
     pub fn package_usdz(layer: &Path, usdz: &Path) -> Result<(), String> {
-        Python::attach(|py| {
+        with_python(|py| {
             let module = load(py)?;
             module
                 .getattr("package_usdz")
