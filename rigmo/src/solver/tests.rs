@@ -300,3 +300,44 @@ fn weights_over_more_bones_than_requested_keep_the_heaviest() {
     let e = report.e_rms_history.last().copied().unwrap();
     assert!(e < 5.0, "E_RMS {e}");
 }
+
+#[test]
+fn successive_halving_keeps_the_better_start_whatever_its_place() {
+    let (rest, frames) = bending_cylinder(3, 30);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let cfg = SolverConfig {
+        bones: 3,
+        ..Default::default()
+    };
+    let diag = seq.diagonal();
+    let samples = sample_frames(seq.frame_count, cfg.sample_frames);
+    let segments: Vec<u32> = rest.iter().map(|p| (p.x as u32).min(2)).collect();
+    let one_part = vec![0u32; rest.len()];
+    let piloted = |labels: &[u32]| {
+        let mut s = State::from_labels(&seq, labels, diag);
+        alternate(&seq, &cfg, &samples, &mut s, 1, diag, &mut quiet);
+        s
+    };
+    for good_first in [true, false] {
+        let starts = if good_first {
+            vec![piloted(&segments), piloted(&one_part), piloted(&one_part)]
+        } else {
+            vec![piloted(&one_part), piloted(&one_part), piloted(&segments)]
+        };
+        let best_err = starts.iter().map(|s| s.err).fold(f64::INFINITY, f64::min);
+        let picked = successive_halving(&seq, &cfg, &samples, starts, diag, &mut quiet);
+        assert!(picked.err <= best_err, "picked {} vs best start {best_err}", picked.err);
+        let truth = State::from_labels(&seq, &segments, diag);
+        assert!(
+            picked.err < 0.5 * truth.err.max(1e-12) || picked.err < 1e-9,
+            "picked {} from the segments' {}",
+            picked.err,
+            truth.err
+        );
+    }
+    // A single start is returned as it is.
+    let alone = piloted(&segments);
+    let (err, iterations) = (alone.err, alone.iterations_done);
+    let picked = successive_halving(&seq, &cfg, &samples, vec![alone], diag, &mut quiet);
+    assert_eq!((picked.err, picked.iterations_done), (err, iterations));
+}
