@@ -226,12 +226,18 @@ pub fn solve_with_proposal(
     Ok(finish(seq, state, report, k_req, diag))
 }
 
+/// How much longer each round of [`successive_halving`] runs its survivors: to 4× the
+/// iterations they have done. Doubling left the ranking too early: over 28 seeded solves
+/// of 7 shared sequences, 4× picked a better rig than 2× in 4 and a worse one in none, for
+/// 8-12% more time (`--init auto`).
+const HALVING_GROWTH: usize = 4;
+
 /// Picks one of the piloted starts: the better half (by error; of equal ones, the earlier)
-/// goes on until each has done twice its iterations, and so on until one is left. The
+/// goes on to [`HALVING_GROWTH`] times its iterations, and so on until one is left. The
 /// ranking after a few iterations is a weak guide: on fox_walk a start that led after 5
-/// iterations ended 40% worse after 60 than one it beat. Giving the survivors longer
-/// costs about half the first pilots again; over 28 seeded solves of 7 shared sequences it
-/// picked a better final rig in 12 (by up to 38%) and a worse one in 3 (by up to 6%).
+/// iterations ended 40% worse after 60 than one it beat. Against picking the best pilot,
+/// over the same 28 solves (growth 2) it picked a better final rig in 12 (by up to 38%) and
+/// a worse one in 3 (by up to 6%).
 fn successive_halving(
     seq: &Sequence,
     cfg: &SolverConfig,
@@ -252,7 +258,7 @@ fn successive_halving(
             return starts.pop().expect("one start");
         }
         for state in starts.iter_mut() {
-            let more = state.iterations_done.min(cfg.iterations.saturating_sub(state.iterations_done));
+            let more = ((HALVING_GROWTH - 1) * state.iterations_done).min(cfg.iterations.saturating_sub(state.iterations_done));
             alternate(seq, cfg, samples, state, more, diag, progress);
         }
     }
