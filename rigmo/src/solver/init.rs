@@ -119,20 +119,22 @@ pub fn merge_smallest(rest: &[DVec3], labels: &mut [u32], kc: usize, keep: usize
     let centroid: Vec<DVec3> = kept.iter().map(|&c| sum[c] / size[c].max(1) as f64).collect();
     for (p, l) in rest.iter().zip(labels.iter_mut()) {
         *l = match new_label[*l as usize] {
-            u32::MAX => {
-                let nearest = (0..keep)
-                    .min_by(|&a, &b| {
-                        centroid[a]
-                            .distance_squared(*p)
-                            .total_cmp(&centroid[b].distance_squared(*p))
-                            .then(a.cmp(&b))
-                    })
-                    .unwrap_or(0);
-                nearest as u32
-            }
+            u32::MAX => nearest_point(&centroid, *p) as u32,
             j => j,
         };
     }
+}
+
+/// Index of the point of `points` nearest to `p` (of equal ones, the first; 0 for none).
+pub(crate) fn nearest_point(points: &[DVec3], p: DVec3) -> usize {
+    (0..points.len())
+        .min_by(|&a, &b| {
+            points[a]
+                .distance_squared(p)
+                .total_cmp(&points[b].distance_squared(p))
+                .then(a.cmp(&b))
+        })
+        .unwrap_or(0)
 }
 
 /// Per-cluster rigid motion at each sampled frame: [S, Kc].

@@ -378,15 +378,7 @@ fn keep_heaviest_bones(rest: &[DVec3], influences: &[Influences], k: usize, keep
                 out.weights.iter_mut().for_each(|w| *w /= total);
                 crate::skinning::canonical_influences(&out)
             } else {
-                let nearest = (0..kept.len())
-                    .min_by(|&a, &b| {
-                        centroid[a]
-                            .distance_squared(*p)
-                            .total_cmp(&centroid[b].distance_squared(*p))
-                            .then(a.cmp(&b))
-                    })
-                    .unwrap_or(0);
-                Influences::one_hot(nearest as u32)
+                Influences::one_hot(init::nearest_point(&centroid, *p) as u32)
             }
         })
         .collect()
