@@ -169,33 +169,108 @@ fn vertex_errors(seq: &Sequence, samples: &[usize], motions: &[Rigid], kc: usize
         .collect()
 }
 
+/// The clusters' motions at the sampled frames, laid out so that ranking the clusters for
+/// one vertex is a contiguous dot product per cluster: Σ_s |R_s p + t_s − v_s|² equals
+/// `S|p|² + Σ_s |v_s|² + 2 p·u + τ − 2 Σ_s (R_s : v_s pᵀ + t_s·v_s)` with
+/// `u = Σ_s R_sᵀ t_s`, `τ = Σ_s |t_s|²`, and only the last three terms depend on the
+/// cluster. The expanded form can cancel badly, so it only ranks; whether a vertex moves
+/// is decided on [`trajectory_error`].
+struct PackedMotions {
+    /// [Kc, S·12]: per sample, R row-major then t.
+    packed: Vec<f64>,
+    u: Vec<DVec3>,
+    tau: Vec<f64>,
+    stride: usize,
+}
+
+impl PackedMotions {
+    fn new(motions: &[Rigid], kc: usize, s: usize) -> Self {
+        let stride = 12 * s;
+        let mut m = PackedMotions {
+            packed: Vec::with_capacity(kc * stride),
+            u: vec![DVec3::ZERO; kc],
+            tau: vec![0.0; kc],
+            stride,
+        };
+        for c in 0..kc {
+            for j in 0..s {
+                let r = &motions[j * kc + c];
+                let rows = r.rot.transpose();
+                for row in [rows.x_axis, rows.y_axis, rows.z_axis] {
+                    m.packed.extend_from_slice(&[row.x, row.y, row.z]);
+                }
+                m.packed.extend_from_slice(&[r.trans.x, r.trans.y, r.trans.z]);
+                m.u[c] += rows * r.trans;
+                m.tau[c] += r.trans.length_squared();
+            }
+        }
+        m
+    }
+
+    /// The vertex's sampled trajectory against its rest point `p`: per sample, v pᵀ
+    /// (row-major) then v.
+    fn pack_trajectory(seq: &Sequence, samples: &[usize], i: usize, out: &mut Vec<f64>) {
+        let p = seq.rest[i];
+        out.clear();
+        for &t in samples {
+            let v = seq.pos(t, i);
+            for a in [v.x, v.y, v.z] {
+                out.extend_from_slice(&[a * p.x, a * p.y, a * p.z]);
+            }
+            out.extend_from_slice(&[v.x, v.y, v.z]);
+        }
+    }
+
+    /// The cluster-dependent part of cluster `c`'s trajectory error for rest point `p`.
+    #[inline]
+    fn rank_score(&self, c: usize, p: DVec3, traj: &[f64]) -> f64 {
+        let w = &self.packed[c * self.stride..(c + 1) * self.stride];
+        // Four partial sums (12·S is a multiple of 4) in a fixed order: vector lanes, and
+        // the same result for any thread count.
+        let mut acc = [0.0f64; 4];
+        for (a, x) in w.chunks_exact(4).zip(traj.chunks_exact(4)) {
+            for lane in 0..4 {
+                acc[lane] += a[lane] * x[lane];
+            }
+        }
+        2.0 * p.dot(self.u[c]) + self.tau[c] - 2.0 * ((acc[0] + acc[1]) + (acc[2] + acc[3]))
+    }
+}
+
 /// Moves each vertex to the cluster whose motion fits it best; a vertex only moves when
 /// the gain is real, so clusters with identical motion keep their members. Returns how
 /// many moved.
 fn reassign(seq: &Sequence, samples: &[usize], motions: &[Rigid], kc: usize, labels: &mut [u32]) -> usize {
+    let packed = PackedMotions::new(motions, kc, samples.len());
     labels
         .par_iter_mut()
         .enumerate()
-        .map(|(i, label)| {
-            let current = *label as usize;
-            let cur_err = trajectory_error(seq, samples, motions, kc, current, i);
-            let mut best = (cur_err, current);
-            for c in 0..kc {
-                if c == current {
-                    continue;
+        .map_init(
+            || Vec::with_capacity(12 * samples.len()),
+            |traj, (i, label)| {
+                let current = *label as usize;
+                PackedMotions::pack_trajectory(seq, samples, i, traj);
+                let p = seq.rest[i];
+                let mut best = (f64::INFINITY, current);
+                for c in 0..kc {
+                    let score = packed.rank_score(c, p, traj);
+                    if score < best.0 {
+                        best = (score, c);
+                    }
                 }
-                let e = trajectory_error(seq, samples, motions, kc, c, i);
-                if e < best.0 * (1.0 - 1e-9) {
-                    best = (e, c);
+                if best.1 == current {
+                    return 0;
                 }
-            }
-            if best.1 != current {
-                *label = best.1 as u32;
-                1
-            } else {
-                0
-            }
-        })
+                let cur_err = trajectory_error(seq, samples, motions, kc, current, i);
+                let e = trajectory_error(seq, samples, motions, kc, best.1, i);
+                if e < cur_err * (1.0 - 1e-9) {
+                    *label = best.1 as u32;
+                    1
+                } else {
+                    0
+                }
+            },
+        )
         .sum()
 }
 
@@ -246,4 +321,42 @@ fn splitmix(mut x: u64) -> u64 {
     x = (x ^ (x >> 30)).wrapping_mul(0xBF58_476D_1CE4_E5B9);
     x = (x ^ (x >> 27)).wrapping_mul(0x94D0_49BB_1331_11EB);
     x ^ (x >> 31)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::DQuat;
+
+    #[test]
+    fn packed_ranking_differs_from_the_trajectory_error_by_a_per_vertex_constant() {
+        let (rest, frames) = super::super::synthetic::bending_cylinder(3, 12);
+        let seq = Sequence::new(&rest, &frames).unwrap();
+        let samples: Vec<usize> = (0..seq.frame_count).step_by(2).collect();
+        let kc = 3;
+        // Arbitrary motions per (sample, cluster), far from identity.
+        let motions: Vec<Rigid> = (0..samples.len() * kc)
+            .map(|j| {
+                let a = 0.3 * j as f64;
+                Rigid::from_quat_trans(
+                    DQuat::from_euler(glam::EulerRot::XYZ, a.sin(), 0.7 * a.cos(), 0.2 * a),
+                    DVec3::new(a.cos(), 2.0 * a.sin(), 0.5 - 0.1 * a),
+                )
+            })
+            .collect();
+        let packed = PackedMotions::new(&motions, kc, samples.len());
+        let mut traj = Vec::new();
+        for i in [0, rest.len() / 3, rest.len() - 1] {
+            PackedMotions::pack_trajectory(&seq, &samples, i, &mut traj);
+            let offsets: Vec<f64> = (0..kc)
+                .map(|c| trajectory_error(&seq, &samples, &motions, kc, c, i) - packed.rank_score(c, rest[i], &traj))
+                .collect();
+            let scale = (0..kc)
+                .map(|c| trajectory_error(&seq, &samples, &motions, kc, c, i))
+                .fold(1.0, f64::max);
+            for c in 1..kc {
+                assert!((offsets[c] - offsets[0]).abs() < 1e-9 * scale, "vertex {i}: offsets {offsets:?}");
+            }
+        }
+    }
 }
