@@ -170,7 +170,7 @@ pub struct SettingsArgs {
     /// Seed for the cluster-splitting choice; the same seed gives the same bytes. [default: 0]
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Independent initialisations tried (each a short pilot solve); the best is kept. [default: 3]
+    /// Independent clustering initialisations tried: each runs a short pilot, then the better half runs four times as long, until one is left. [default: 3]
     #[arg(long)]
     pub restarts: Option<usize>,
     /// Skin weight encoding (normalised integers in glTF; USD gets the same values). [default: u16]
@@ -188,7 +188,7 @@ pub struct SettingsArgs {
     #[arg(long)]
     pub quantize: bool,
     /// Solver initialisation: auto (the clustering restarts and the RigMo network's
-    /// partition each run the pilot iterations; the best goes on); cluster (motion-aware
+    /// partition are chosen among as --restarts describes); cluster (motion-aware
     /// clustering only); network (the network's bones split the mesh into parts, which
     /// motion-aware clustering and then the solver refine); network-weights (the
     /// network's top-4 Gaussian weights start the solver; with --iterations 0, the

@@ -42,8 +42,9 @@ pub struct SolverConfig {
     /// Frames used by clustering and candidate selection (evenly spaced, incl. first/last).
     pub sample_frames: usize,
     /// Independent initialisations (split seeds `seed`, `seed+1`, ...); each runs
-    /// `pilot_iterations` and the best one is carried on. Alternation from one clustering
-    /// lands in a local minimum; a few starts are cheap next to the full solve.
+    /// `pilot_iterations`, then successive halving picks the one carried on. Alternation
+    /// from one clustering lands in a local minimum; a few starts are cheap next to the
+    /// full solve.
     pub restarts: usize,
     pub pilot_iterations: usize,
 }
