@@ -36,10 +36,8 @@ fn run_case(name: &str) -> anyhow::Result<()> {
     let mesh = read_input(
         &dir.join(&exp.input),
         &ReadOptions {
-            mesh: None,
-            animation: None,
-            abc_path: None,
             fps: Some(exp.fps),
+            ..Default::default()
         },
     )?;
     assert_eq!(mesh.vertices, exp.vertices, "{name}: N");
@@ -49,10 +47,8 @@ fn run_case(name: &str) -> anyhow::Result<()> {
         let t = read_input(
             &dir.join(truth),
             &ReadOptions {
-                mesh: None,
-                animation: None,
-                abc_path: None,
                 fps: Some(exp.fps),
+                ..Default::default()
             },
         )?;
         assert_eq!(t.frames.len(), mesh.frames.len(), "{name}: truth size");
@@ -177,10 +173,8 @@ fn the_network_rig_is_what_its_file_carries() -> anyhow::Result<()> {
     let mesh = read_input(
         &dir.join("anim.pc2"),
         &ReadOptions {
-            mesh: None,
-            animation: None,
-            abc_path: None,
             fps: Some(24.0),
+            ..Default::default()
         },
     )?;
     for weights in [WeightEncoding::U16, WeightEncoding::U8] {

@@ -154,10 +154,8 @@ fn usd_and_gltf_reproduce_the_same_rig() -> anyhow::Result<()> {
     let mesh = read_input(
         &dir.join("anim.pc2"),
         &ReadOptions {
-            mesh: None,
-            animation: None,
-            abc_path: None,
             fps: Some(30.0),
+            ..Default::default()
         },
     )?;
     let opts = ConvertOptions {

@@ -183,26 +183,6 @@ impl ProcrustesSums {
         self.sum_pp += a * p.length_squared();
     }
 
-    /// Adds the pair of the residual transform step: a vertex with weight `w` on this bone
-    /// whose remaining target is `q` (what the other bones leave unexplained). Minimising
-    /// `|w (R p + t) − q|²` is a pair with weight `w²` and target `q / w`, so
-    /// `a y = w q` and `a p yᵀ = w p qᵀ`; no division is needed.
-    #[inline]
-    pub fn add_weighted_target(&mut self, w: f64, p: DVec3, q: DVec3) {
-        let w2 = w * w;
-        self.weight += w2;
-        self.sum_p += w2 * p;
-        self.sum_y += w * q;
-        let pw = [p.x * w, p.y * w, p.z * w];
-        let qv = [q.x, q.y, q.z];
-        for (r, pr) in pw.iter().enumerate() {
-            for (c, qc) in qv.iter().enumerate() {
-                self.sum_pyt[r][c] += pr * qc;
-            }
-        }
-        self.sum_pp += w2 * p.length_squared();
-    }
-
     /// Solves for the best rigid motion; `prior` is the rotation to fall back on when the
     /// points do not determine one (fewer than three non-collinear points), and a tiny pull
     /// towards it keeps degenerate bones from spinning between frames.

@@ -5,6 +5,16 @@ use super::synthetic::bending_cylinder;
 
 fn quiet(_: Progress) {}
 
+/// E_RMS of `rig`'s own deformation against the sequence.
+fn rig_e_rms(seq: &Sequence, rig: &Rig) -> f64 {
+    let mut acc = crate::metrics::ErrorAccumulator::new(seq.rest);
+    for t in 0..seq.frame_count {
+        let truth: Vec<DVec3> = (0..seq.vertices).map(|i| seq.pos(t, i)).collect();
+        acc.add_frame(&truth, &rig.deform(seq.rest, t));
+    }
+    acc.e_rms()
+}
+
 #[test]
 fn three_bone_cylinder_is_recovered_for_every_k() {
     let (rest, frames) = bending_cylinder(3, 30);
@@ -22,15 +32,11 @@ fn three_bone_cylinder_is_recovered_for_every_k() {
             assert!(e < 0.5, "K={k}: E_RMS {e}");
         }
         // The rig's own deformation must match the solver's error bookkeeping.
-        let mut acc = crate::metrics::ErrorAccumulator::new(&rest);
-        for t in 0..seq.frame_count {
-            let truth: Vec<DVec3> = (0..rest.len()).map(|i| seq.pos(t, i)).collect();
-            acc.add_frame(&truth, &rig.deform(&rest, t));
-        }
+        let e_rig = rig_e_rms(&seq, &rig);
         assert!(
-            (acc.e_rms() - report.e_rms_history.iter().cloned().fold(f64::INFINITY, f64::min)).abs() < 1e-6 * (1.0 + acc.e_rms()),
+            (e_rig - report.e_rms_history.iter().cloned().fold(f64::INFINITY, f64::min)).abs() < 1e-6 * (1.0 + e_rig),
             "{} vs {:?}",
-            acc.e_rms(),
+            e_rig,
             report.e_rms_history
         );
     }
@@ -229,14 +235,7 @@ fn quantize_rig_refits_the_transforms_to_the_rounded_weights() {
         ..Default::default()
     };
     let (rig, _) = solve(&seq, &cfg, &mut quiet).unwrap();
-    let error = |r: &Rig| {
-        let mut acc = crate::metrics::ErrorAccumulator::new(&rest);
-        for t in 0..seq.frame_count {
-            let truth: Vec<DVec3> = (0..rest.len()).map(|i| seq.pos(t, i)).collect();
-            acc.add_frame(&truth, &r.deform(&rest, t));
-        }
-        acc.e_rms()
-    };
+    let error = |r: &Rig| rig_e_rms(&seq, r);
     for scale in [255u32, 65535] {
         let rounded: Vec<Influences> = rig
             .influences

@@ -79,10 +79,10 @@ impl SupportMoments {
         m
     }
 
-    /// The residual-step sums of `ProcrustesSums::add_weighted_target` over the support,
-    /// with targets q_i = r_i + w_i·old(p_i): the `old` part comes from the moments, so
-    /// only Σ w r and Σ w p rᵀ (`wr`, `wprt`, r = what the rig leaves unexplained) are
-    /// summed per frame.
+    /// The Procrustes sums of the residual step over the support: vertex i wants
+    /// `w_i (R p_i + t) = q_i` with q_i = r_i + w_i·old(p_i), i.e. a pair of weight w_i² and
+    /// target q_i / w_i. The `old` part comes from the moments, so only Σ w r and Σ w p rᵀ
+    /// (`wr`, `wprt`, r = what the rig leaves unexplained) are summed per frame.
     fn sums(&self, old: &Rigid, wr: DVec3, wprt: &[[f64; 3]; 3]) -> ProcrustesSums {
         // Σ w² p (R p + t)ᵀ = (Σ w² p pᵀ) Rᵀ + (Σ w² p) tᵀ; column c of the product is row c of R.
         let prt = self.ppt * old.rot.transpose();
@@ -163,4 +163,52 @@ pub fn total_error(seq: &Sequence, influences: &[Influences], world: &[Rigid], k
         )
         .collect();
     errors.iter().sum()
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::DQuat;
+
+    #[test]
+    fn support_moments_give_the_per_pair_procrustes_sums() {
+        let rest: Vec<DVec3> = (0..7)
+            .map(|i| DVec3::new(i as f64, (i * i) as f64 * 0.1, 1.0 - 0.3 * i as f64))
+            .collect();
+        let support: Vec<(u32, f64)> = (0..7).map(|i| (i as u32, 0.1 + 0.12 * i as f64)).collect();
+        let residual: Vec<DVec3> = (0..7).map(|i| DVec3::new(0.2 * i as f64, -0.1, 0.05 * (i * i) as f64)).collect();
+        let old = Rigid::from_quat_trans(
+            DQuat::from_rotation_z(0.4) * DQuat::from_rotation_x(-0.7),
+            DVec3::new(1.0, -2.0, 0.5),
+        );
+        // Reference: each vertex as a pair of weight w² with target q / w.
+        let mut direct = ProcrustesSums::default();
+        let (mut wr, mut wprt) = (DVec3::ZERO, [[0.0; 3]; 3]);
+        for (&(i, w), r) in support.iter().zip(&residual) {
+            let p = rest[i as usize];
+            let q = *r + w * old.apply(p);
+            direct.add(w * w, p, q / w);
+            wr += w * *r;
+            for (a, pa) in [p.x, p.y, p.z].into_iter().enumerate() {
+                for (c, rc) in [r.x, r.y, r.z].into_iter().enumerate() {
+                    wprt[a][c] += pa * w * rc;
+                }
+            }
+        }
+        let from_moments = SupportMoments::new(&rest, &support).sums(&old, wr, &wprt);
+        let close = |a: f64, b: f64| (a - b).abs() < 1e-9 * (1.0 + a.abs());
+        assert!(close(from_moments.weight, direct.weight) && close(from_moments.sum_pp, direct.sum_pp));
+        for c in 0..3 {
+            assert!(close(from_moments.sum_p[c], direct.sum_p[c]), "sum_p");
+            assert!(
+                close(from_moments.sum_y[c], direct.sum_y[c]),
+                "sum_y {:?} vs {:?}",
+                from_moments.sum_y,
+                direct.sum_y
+            );
+            for a in 0..3 {
+                assert!(close(from_moments.sum_pyt[a][c], direct.sum_pyt[a][c]), "sum_pyt[{a}][{c}]");
+            }
+        }
+    }
 }
