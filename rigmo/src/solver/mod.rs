@@ -76,7 +76,8 @@ pub struct SolveReport {
     pub bones_used: usize,
     /// Bones removed at the end because no vertex kept weight on them.
     pub bones_pruned: usize,
-    /// Bones that died during the alternation and were re-seeded on the worst-fit region.
+    /// Bones re-seeded on the worst-fit region: ones that lost all weight during the
+    /// alternation, and the least useful one, moved when the solve stalled.
     pub bones_reseeded: usize,
     pub iterations: usize,
     /// E_RMS after initialisation and after each iteration.
@@ -203,7 +204,7 @@ pub fn solve_with_proposal(
     let mut starts: Vec<State> = Vec::new();
     let consider = |labels: Vec<u32>, starts: &mut Vec<State>, progress: &mut dyn FnMut(Progress)| {
         let mut state = State::from_labels(seq, &labels, diag);
-        alternate(seq, cfg, &samples, &mut state, pilot, diag, progress);
+        alternate(seq, cfg, &samples, &mut state, pilot, false, diag, progress);
         starts.push(state);
     };
     for r in 0..restarts {
@@ -223,7 +224,7 @@ pub fn solve_with_proposal(
     }
     let mut state = successive_halving(seq, cfg, &samples, starts, diag, progress);
     let left = cfg.iterations.saturating_sub(state.iterations_done);
-    alternate(seq, cfg, &samples, &mut state, left, diag, progress);
+    alternate(seq, cfg, &samples, &mut state, left, true, diag, progress);
     Ok(finish(seq, state, report, k_req, diag))
 }
 
@@ -260,7 +261,7 @@ fn successive_halving(
         }
         for state in starts.iter_mut() {
             let more = ((HALVING_GROWTH - 1) * state.iterations_done).min(cfg.iterations.saturating_sub(state.iterations_done));
-            alternate(seq, cfg, samples, state, more, diag, progress);
+            alternate(seq, cfg, samples, state, more, false, diag, progress);
         }
     }
 }
@@ -447,7 +448,7 @@ fn refine_from(
 ) -> (Rig, SolveReport) {
     let diag = seq.diagonal();
     let k = state.k;
-    alternate(seq, cfg, samples, &mut state, cfg.iterations, diag, progress);
+    alternate(seq, cfg, samples, &mut state, cfg.iterations, true, diag, progress);
     let report = SolveReport {
         bones_requested: cfg.bones,
         ..Default::default()
@@ -496,14 +497,25 @@ impl State {
     }
 }
 
-/// Runs up to `iterations` weight/transform alternations on `state`, stopping early on
-/// stalls; keeps the best rig.
+/// Iterations a bone swap needs at least: the moved bone and its neighbours take a few
+/// alternations to settle (on the shared MD2 sequences the gain came within 5-10).
+const SWAP_MIN_ITERATIONS: usize = 8;
+
+/// Runs up to `iterations` weight/transform alternations on `state`; keeps the best rig.
+/// On a stall (`patience` iterations improving by less than `tolerance`) it stops, unless
+/// `swaps` is set and enough iterations are left: then the least useful bone of the best
+/// rig is moved to the worst-fit region ([`swap_weakest_bone`]) and the alternation goes
+/// on, until a stall finds no improvement since the last swap. A stall is a local minimum
+/// of the bone layout, not convergence; a bone whose removal costs little is worth more
+/// where the fit is worst. Starts being compared (pilots, halving) run without swaps.
+#[allow(clippy::too_many_arguments)]
 fn alternate(
     seq: &Sequence,
     cfg: &SolverConfig,
     samples: &[usize],
     state: &mut State,
     iterations: usize,
+    swaps: bool,
     diag: f64,
     progress: &mut dyn FnMut(Progress),
 ) {
@@ -512,7 +524,9 @@ fn alternate(
     let mut world = state.world.clone();
     let mut e_rms = crate::metrics::e_rms_from_sum(state.err, n, t_count, diag);
     let mut stalls = 0;
-    for _ in 0..iterations {
+    let mut done = 0;
+    let mut best_before_swap: Option<f64> = None;
+    while done < iterations {
         if e_rms <= EXACT_E_RMS {
             break;
         }
@@ -532,6 +546,7 @@ fn alternate(
         let next = crate::metrics::e_rms_from_sum(err, n, t_count, diag);
         state.history.push(next);
         state.iterations_done += 1;
+        done += 1;
         progress(Progress::Iteration {
             iteration: state.iterations_done,
             of: cfg.iterations,
@@ -544,14 +559,29 @@ fn alternate(
         }
         let improvement = if e_rms > 0.0 { (e_rms - next) / e_rms } else { 0.0 };
         e_rms = next;
-        if reseeded == 0 && improvement < cfg.tolerance {
-            stalls += 1;
-            if stalls >= cfg.patience {
-                break;
-            }
-        } else {
+        if reseeded > 0 || improvement >= cfg.tolerance {
             stalls = 0;
+            continue;
         }
+        stalls += 1;
+        if stalls < cfg.patience {
+            continue;
+        }
+        let improved_since_swap = best_before_swap.is_none_or(|before| state.err < before);
+        if !swaps || k < 2 || iterations - done < SWAP_MIN_ITERATIONS || !improved_since_swap {
+            break;
+        }
+        best_before_swap = Some(state.err);
+        influences.clone_from(&state.influences);
+        world.clone_from(&state.world);
+        let vertex_err = transforms::vertex_errors(seq, &influences, &world, k);
+        if !swap_weakest_bone(seq, &mut influences, &mut world, k, &vertex_err, diag) {
+            break;
+        }
+        state.reseeded += 1;
+        let err = transforms::update(seq, &influences, &mut world, k);
+        e_rms = crate::metrics::e_rms_from_sum(err, n, t_count, diag);
+        stalls = 0;
     }
 }
 
@@ -656,6 +686,99 @@ fn reseed_dead_bones(seq: &Sequence, influences: &mut [Influences], world: &mut 
         count += 1;
     }
     count
+}
+
+/// Frees the bone whose removal costs least and re-seeds it on the worst-fit region (as
+/// [`reseed_dead_bones`] does for bones that lost all weight). The cost of dropping bone b
+/// from vertex i is the rise in i's error over all frames with its other weights scaled
+/// up to sum to one, or, where b is i's only bone, with i on the other bone that fits it
+/// best (which then takes it). `vertex_err`: [N] errors of the rig given. Returns whether a
+/// bone was moved.
+fn swap_weakest_bone(seq: &Sequence, influences: &mut [Influences], world: &mut [Rigid], k: usize, vertex_err: &[f64], diag: f64) -> bool {
+    let costs: Vec<[RemovalCost; MAX_INFLUENCES]> = (0..seq.vertices)
+        .into_par_iter()
+        .map(|i| removal_costs(seq, &influences[i], world, k, i, vertex_err[i]))
+        .collect();
+    let mut cost = vec![0.0f64; k];
+    for c in costs.iter().flatten().filter(|c| c.bone != u32::MAX) {
+        cost[c.bone as usize] += c.rise;
+    }
+    let weakest = (0..k).min_by(|&a, &b| cost[a].total_cmp(&cost[b]).then(a.cmp(&b))).expect("k >= 1") as u32;
+    for (inf, costs) in influences.iter_mut().zip(&costs) {
+        let Some(c) = costs.iter().find(|c| c.bone == weakest) else {
+            continue;
+        };
+        let mut out = Influences::default();
+        let mut total = 0.0;
+        for (slot, (b, w)) in inf.iter().filter(|(b, _)| *b != weakest).enumerate() {
+            out.bones[slot] = b;
+            out.weights[slot] = w;
+            total += w;
+        }
+        *inf = if total > 0.0 {
+            out.weights.iter_mut().for_each(|w| *w /= total);
+            crate::skinning::canonical_influences(&out)
+        } else {
+            Influences::one_hot(c.fallback)
+        };
+    }
+    reseed_dead_bones(seq, influences, world, k, vertex_err, diag) > 0
+}
+
+/// What dropping one of a vertex's bones would cost; `bone` is `u32::MAX` in unused slots.
+#[derive(Clone, Copy)]
+struct RemovalCost {
+    bone: u32,
+    /// Rise in Σ_t |v − v̂|².
+    rise: f64,
+    /// Where the vertex goes when `bone` was its only one.
+    fallback: u32,
+}
+
+/// [`RemovalCost`] of each of vertex `i`'s bones; `err`: its current Σ_t |v − v̂|².
+fn removal_costs(seq: &Sequence, inf: &Influences, world: &[Rigid], k: usize, i: usize, err: f64) -> [RemovalCost; MAX_INFLUENCES] {
+    let p = seq.rest[i];
+    let mut out = [RemovalCost {
+        bone: u32::MAX,
+        rise: 0.0,
+        fallback: 0,
+    }; MAX_INFLUENCES];
+    for (slot, (b, wb)) in inf.iter().enumerate() {
+        let mut fallback = b;
+        let mut e = 0.0;
+        if inf.count() == 1 {
+            e = f64::INFINITY;
+            for j in (0..k as u32).filter(|&j| j != b) {
+                let mut ej = 0.0;
+                for t in 0..seq.frame_count {
+                    ej += (world[t * k + j as usize].apply(p) - seq.pos(t, i)).length_squared();
+                    if ej >= e {
+                        break;
+                    }
+                }
+                if ej < e {
+                    e = ej;
+                    fallback = j;
+                }
+            }
+        } else {
+            for t in 0..seq.frame_count {
+                let frame = &world[t * k..(t + 1) * k];
+                let rest_of: DVec3 = inf
+                    .iter()
+                    .filter(|(j, _)| *j != b)
+                    .map(|(j, w)| w * frame[j as usize].apply(p))
+                    .sum();
+                e += (rest_of / (1.0 - wb) - seq.pos(t, i)).length_squared();
+            }
+        }
+        out[slot] = RemovalCost {
+            bone: b,
+            rise: (e - err).max(0.0),
+            fallback,
+        };
+    }
+    out
 }
 
 /// Removes bones that carry no weight and renumbers the rest in their original order.

@@ -314,7 +314,7 @@ fn successive_halving_keeps_the_better_start_whatever_its_place() {
     let one_part = vec![0u32; rest.len()];
     let piloted = |labels: &[u32]| {
         let mut s = State::from_labels(&seq, labels, diag);
-        alternate(&seq, &cfg, &samples, &mut s, 1, diag, &mut quiet);
+        alternate(&seq, &cfg, &samples, &mut s, 1, false, diag, &mut quiet);
         s
     };
     for good_first in [true, false] {
@@ -339,4 +339,60 @@ fn successive_halving_keeps_the_better_start_whatever_its_place() {
     let (err, iterations) = (alone.err, alone.iterations_done);
     let picked = successive_halving(&seq, &cfg, &samples, vec![alone], diag, &mut quiet);
     assert_eq!((picked.err, picked.iterations_done), (err, iterations));
+}
+
+#[test]
+fn a_stalled_solve_moves_its_least_useful_bone_to_the_worst_fit() {
+    // Bones 0 and 1 share the first segment of a three-segment cylinder (each alone
+    // explains it, so either is free to go); bone 2 has to explain the other two segments.
+    let (rest, frames) = bending_cylinder(3, 30);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let labels: Vec<u32> = rest
+        .iter()
+        .enumerate()
+        .map(|(i, p)| if p.x < 1.0 { (i % 2) as u32 } else { 2 })
+        .collect();
+    let k = 3;
+    let mut influences: Vec<Influences> = labels.iter().map(|&l| Influences::one_hot(l)).collect();
+    let mut world = transforms::fit_hard(&seq, &labels, k);
+    let before = transforms::total_error(&seq, &influences, &world, k);
+    let vertex_err = transforms::vertex_errors(&seq, &influences, &world, k);
+    assert!(
+        (vertex_err.iter().sum::<f64>() - before).abs() < 1e-9 * before,
+        "per-vertex errors add up to the total"
+    );
+    assert!(swap_weakest_bone(&seq, &mut influences, &mut world, k, &vertex_err, seq.diagonal()));
+    // The re-seeded region is the worst vertex's neighbourhood, which may reach back over
+    // the first joint; what matters is that one first-segment bone now serves the rest.
+    let moved: Vec<u32> = (0..2u32)
+        .filter(|&b| rest.iter().zip(&influences).any(|(p, inf)| p.x > 1.0 && inf.bones[0] == b))
+        .collect();
+    assert_eq!(moved.len(), 1, "exactly one of the two first-segment bones moved");
+    let after = transforms::update(&seq, &influences, &mut world, k);
+    assert!(after < 0.7 * before, "error {before} -> {after}");
+}
+
+#[test]
+fn solves_that_stall_early_are_no_worse_with_swaps() {
+    // Three bones for a four-segment cylinder stall in a local minimum; swaps may only
+    // keep or lower the best error, and the report counts them as re-seeded bones.
+    let (rest, frames) = bending_cylinder(4, 30);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let cfg = SolverConfig {
+        bones: 3,
+        restarts: 1,
+        ..Default::default()
+    };
+    let samples = sample_frames(seq.frame_count, cfg.sample_frames);
+    let labels = init::cluster(&seq, &samples, cfg.bones, cfg.seed, &mut quiet);
+    let run = |swaps: bool| {
+        let mut state = State::from_labels(&seq, &labels, seq.diagonal());
+        alternate(&seq, &cfg, &samples, &mut state, cfg.iterations, swaps, seq.diagonal(), &mut quiet);
+        state
+    };
+    let (plain, swapped) = (run(false), run(true));
+    assert!(swapped.err <= plain.err, "{} > {}", swapped.err, plain.err);
+    assert!(plain.iterations_done < cfg.iterations, "the plain solve stalls early");
+    assert!(swapped.iterations_done > plain.iterations_done, "swaps go on after the stall");
+    assert!(swapped.reseeded > plain.reseeded, "swaps are counted");
 }

@@ -149,6 +149,25 @@ pub fn update(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k:
     errors.iter().sum()
 }
 
+/// Σ_t |v_ti − v̂_ti|² per vertex: [N].
+pub fn vertex_errors(seq: &Sequence, influences: &[Influences], world: &[Rigid], k: usize) -> Vec<f64> {
+    (0..seq.vertices)
+        .into_par_iter()
+        .map(|i| {
+            let p = seq.rest[i];
+            let mut e = 0.0;
+            for t in 0..seq.frame_count {
+                let mut acc = DVec3::ZERO;
+                for (b, w) in influences[i].iter() {
+                    acc += w * world[t * k + b as usize].apply(p);
+                }
+                e += (acc - seq.pos(t, i)).length_squared();
+            }
+            e
+        })
+        .collect()
+}
+
 /// Σ_{t,i} |v − v̂|² for the current rig.
 pub fn total_error(seq: &Sequence, influences: &[Influences], world: &[Rigid], k: usize) -> f64 {
     let errors: Vec<f64> = world
