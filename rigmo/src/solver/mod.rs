@@ -61,7 +61,11 @@ impl Default for SolverConfig {
             tolerance: 1e-3,
             patience: 3,
             seed: 0,
-            candidates: 6,
+            // More candidates let the weight step find the blends a vertex needs: at 60
+            // iterations, 10 instead of 6 lowered E_RMS on 10 of the 12 non-exact shared
+            // sequences (by 8-23% on the articulated ones) for 20-50% more time, and beat
+            // 6 candidates with 90 iterations on all 5 compared. 12-20 were no better.
+            candidates: 10,
             sample_frames: 24,
             restarts: 3,
             pilot_iterations: 5,
