@@ -3,7 +3,7 @@
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use rigmo::skinning::skin_points_lbs;
-use rigmo::solver::{sample_frames, synthetic::bending_cylinder, transforms, weights, Progress, Sequence, SolverConfig};
+use rigmo::solver::{synthetic::bending_cylinder, transforms, weights, Progress, Sequence, SolverConfig};
 
 fn kernels(c: &mut Criterion) {
     let (rest, frames) = bending_cylinder(8, 60);
@@ -17,7 +17,6 @@ fn kernels(c: &mut Criterion) {
     let (rig, _) = rigmo::solve(&seq, &cfg, &mut |_: Progress| {}).unwrap();
     let k = rig.bone_count();
     let world: Vec<rigmo::Rigid> = (0..seq.frame_count).flat_map(|t| rig.bone_transforms(t)).collect();
-    let samples = sample_frames(seq.frame_count, cfg.sample_frames);
     let mut group = c.benchmark_group(format!("N={} T={} K={k}", rest.len(), seq.frame_count));
     group.sample_size(10);
     group.bench_function("skin_points_lbs (one frame)", |b| {
@@ -32,7 +31,7 @@ fn kernels(c: &mut Criterion) {
     group.bench_function("weight step (all vertices)", |b| {
         b.iter(|| {
             let mut inf = rig.influences.clone();
-            weights::update(&seq, &samples, &world, k, &cfg, &mut inf)
+            weights::update(&seq, &world, k, &cfg, &mut inf)
         })
     });
     group.finish();

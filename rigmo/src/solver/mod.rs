@@ -39,7 +39,7 @@ pub struct SolverConfig {
     pub seed: u64,
     /// Candidate bones per vertex in the weight step, beyond the ones it already uses.
     pub candidates: usize,
-    /// Frames used by clustering and candidate selection (evenly spaced, incl. first/last).
+    /// Frames used by clustering (evenly spaced, incl. first/last).
     pub sample_frames: usize,
     /// Independent initialisations (split seeds `seed`, `seed+1`, ...); each runs
     /// `pilot_iterations`, then successive halving picks the one carried on. Alternation
@@ -208,7 +208,7 @@ pub fn solve_with_proposal(
     let mut starts: Vec<State> = Vec::new();
     let consider = |labels: Vec<u32>, starts: &mut Vec<State>, progress: &mut dyn FnMut(Progress)| {
         let mut state = State::from_labels(seq, &labels, diag);
-        alternate(seq, cfg, &samples, &mut state, pilot, false, diag, progress);
+        alternate(seq, cfg, &mut state, pilot, false, diag, progress);
         starts.push(state);
     };
     for r in 0..restarts {
@@ -226,9 +226,9 @@ pub fn solve_with_proposal(
             consider(labels, &mut starts, progress);
         }
     }
-    let mut state = successive_halving(seq, cfg, &samples, starts, diag, progress);
+    let mut state = successive_halving(seq, cfg, starts, diag, progress);
     let left = cfg.iterations.saturating_sub(state.iterations_done);
-    alternate(seq, cfg, &samples, &mut state, left, true, diag, progress);
+    alternate(seq, cfg, &mut state, left, true, diag, progress);
     Ok(finish(seq, state, report, k_req, diag))
 }
 
@@ -244,14 +244,7 @@ const HALVING_GROWTH: usize = 4;
 /// iterations ended 40% worse after 60 than one it beat. Against picking the best pilot,
 /// over the same 28 solves (growth 2) it picked a better final rig in 12 (by up to 38%) and
 /// a worse one in 3 (by up to 6%).
-fn successive_halving(
-    seq: &Sequence,
-    cfg: &SolverConfig,
-    samples: &[usize],
-    mut starts: Vec<State>,
-    diag: f64,
-    progress: &mut dyn FnMut(Progress),
-) -> State {
+fn successive_halving(seq: &Sequence, cfg: &SolverConfig, mut starts: Vec<State>, diag: f64, progress: &mut dyn FnMut(Progress)) -> State {
     loop {
         let mut order: Vec<usize> = (0..starts.len()).collect();
         order.sort_by(|&a, &b| starts[a].err.total_cmp(&starts[b].err).then(a.cmp(&b)));
@@ -265,7 +258,7 @@ fn successive_halving(
         }
         for state in starts.iter_mut() {
             let more = ((HALVING_GROWTH - 1) * state.iterations_done).min(cfg.iterations.saturating_sub(state.iterations_done));
-            alternate(seq, cfg, samples, state, more, false, diag, progress);
+            alternate(seq, cfg, state, more, false, diag, progress);
         }
     }
 }
@@ -318,7 +311,6 @@ pub fn solve_from_influences(
 ) -> Result<(Rig, SolveReport), RigError> {
     validate(cfg)?;
     let n = seq.vertices;
-    let t_count = seq.frame_count;
     if influences.len() != n || k == 0 {
         return Err(RigError::InvalidOption {
             name: "initial weights",
@@ -331,17 +323,10 @@ pub fn solve_from_influences(
         (influences, k)
     };
     let diag = seq.diagonal();
-    let samples = sample_frames(t_count, cfg.sample_frames);
     let labels: Vec<u32> = influences.iter().map(crate::skinning::strongest_bone).collect();
     let mut world = transforms::fit_hard(seq, &labels, k);
     transforms::update(seq, &influences, &mut world, k);
-    Ok(refine_from(
-        seq,
-        cfg,
-        &samples,
-        State::start(seq, influences, world, k, diag),
-        progress,
-    ))
+    Ok(refine_from(seq, cfg, State::start(seq, influences, world, k, diag), progress))
 }
 
 /// Keeps the `keep` bones with the most total weight (of equal ones, the lower index) and
@@ -408,7 +393,7 @@ pub fn solve_from_labels(
     let diag = seq.diagonal();
     let samples = sample_frames(seq.frame_count, cfg.sample_frames);
     let labels = partition_start(seq, cfg, &samples, labels, k, progress);
-    Ok(refine_from(seq, cfg, &samples, State::from_labels(seq, &labels, diag), progress))
+    Ok(refine_from(seq, cfg, State::from_labels(seq, &labels, diag), progress))
 }
 
 fn check_labels(seq: &Sequence, labels: &[u32], k: usize) -> Result<(), RigError> {
@@ -443,16 +428,10 @@ fn partition_start(
 
 /// The alternation from a given start, then [`finish`]: the part the solves from a given
 /// start share.
-fn refine_from(
-    seq: &Sequence,
-    cfg: &SolverConfig,
-    samples: &[usize],
-    mut state: State,
-    progress: &mut dyn FnMut(Progress),
-) -> (Rig, SolveReport) {
+fn refine_from(seq: &Sequence, cfg: &SolverConfig, mut state: State, progress: &mut dyn FnMut(Progress)) -> (Rig, SolveReport) {
     let diag = seq.diagonal();
     let k = state.k;
-    alternate(seq, cfg, samples, &mut state, cfg.iterations, true, diag, progress);
+    alternate(seq, cfg, &mut state, cfg.iterations, true, diag, progress);
     let report = SolveReport {
         bones_requested: cfg.bones,
         ..Default::default()
@@ -516,7 +495,6 @@ const SWAP_MIN_ITERATIONS: usize = 8;
 fn alternate(
     seq: &Sequence,
     cfg: &SolverConfig,
-    samples: &[usize],
     state: &mut State,
     iterations: usize,
     swaps: bool,
@@ -536,7 +514,7 @@ fn alternate(
         }
         let iteration = state.iterations_done;
         // Weights: per-vertex simplex least squares over candidate bones.
-        let vertex_err = weights::update(seq, samples, &world, k, cfg, &mut influences);
+        let vertex_err = weights::update(seq, &world, k, cfg, &mut influences);
         // Bones nobody uses any more are moved to where the fit is worst.
         let may_reseed = iteration + 3 < cfg.iterations;
         let reseeded = if may_reseed {

@@ -314,7 +314,7 @@ fn successive_halving_keeps_the_better_start_whatever_its_place() {
     let one_part = vec![0u32; rest.len()];
     let piloted = |labels: &[u32]| {
         let mut s = State::from_labels(&seq, labels, diag);
-        alternate(&seq, &cfg, &samples, &mut s, 1, false, diag, &mut quiet);
+        alternate(&seq, &cfg, &mut s, 1, false, diag, &mut quiet);
         s
     };
     for good_first in [true, false] {
@@ -324,7 +324,7 @@ fn successive_halving_keeps_the_better_start_whatever_its_place() {
             vec![piloted(&one_part), piloted(&one_part), piloted(&segments)]
         };
         let best_err = starts.iter().map(|s| s.err).fold(f64::INFINITY, f64::min);
-        let picked = successive_halving(&seq, &cfg, &samples, starts, diag, &mut quiet);
+        let picked = successive_halving(&seq, &cfg, starts, diag, &mut quiet);
         assert!(picked.err <= best_err, "picked {} vs best start {best_err}", picked.err);
         let truth = State::from_labels(&seq, &segments, diag);
         assert!(
@@ -337,7 +337,7 @@ fn successive_halving_keeps_the_better_start_whatever_its_place() {
     // A single start is returned as it is.
     let alone = piloted(&segments);
     let (err, iterations) = (alone.err, alone.iterations_done);
-    let picked = successive_halving(&seq, &cfg, &samples, vec![alone], diag, &mut quiet);
+    let picked = successive_halving(&seq, &cfg, vec![alone], diag, &mut quiet);
     assert_eq!((picked.err, picked.iterations_done), (err, iterations));
 }
 
@@ -387,7 +387,7 @@ fn solves_that_stall_early_are_no_worse_with_swaps() {
     let labels = init::cluster(&seq, &samples, cfg.bones, cfg.seed, &mut quiet);
     let run = |swaps: bool| {
         let mut state = State::from_labels(&seq, &labels, seq.diagonal());
-        alternate(&seq, &cfg, &samples, &mut state, cfg.iterations, swaps, seq.diagonal(), &mut quiet);
+        alternate(&seq, &cfg, &mut state, cfg.iterations, swaps, seq.diagonal(), &mut quiet);
         state
     };
     let (plain, swapped) = (run(false), run(true));

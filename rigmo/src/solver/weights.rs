@@ -20,6 +20,15 @@ struct Scratch {
     sub_rhs: Vec<f64>,
 }
 
+/// One block of vertices for the cross-term product.
+#[derive(Default)]
+struct Block {
+    /// [rows, 3T] the block's trajectories, vertex-major.
+    trajectories: Vec<f64>,
+    /// [rows, 4K] their cross terms with every bone.
+    cross: Vec<f64>,
+}
+
 /// Sums over all frames for a pair of bones (j, l), shared by every vertex's normal
 /// equations: with x_tj = R_tj p + t_tj, `Σ_t x_tj·x_tl = p·(A p) + p·u + s` for
 /// `A = Σ_t R_tjᵀ R_tl`, `u = Σ_t (R_tjᵀ t_tl + R_tlᵀ t_tj)` and `s = Σ_t t_tj·t_tl`.
@@ -75,36 +84,135 @@ impl PairMoments {
     }
 }
 
-/// Updates `influences` in place; returns each vertex's squared error Σ_t |v − v̂|².
-pub fn update(seq: &Sequence, samples: &[usize], world: &[Rigid], k: usize, cfg: &SolverConfig, influences: &mut [Influences]) -> Vec<f64> {
-    let keep = cfg.max_influences.min(MAX_INFLUENCES);
-    let extra = cfg.candidates.min(k);
-    let moments = PairMoments::new(world, k, seq.frame_count);
-    influences
-        .par_iter_mut()
-        .enumerate()
-        .map_init(
-            || Scratch {
-                candidate_err: Vec::with_capacity(k),
-                cands: Vec::with_capacity(extra + MAX_INFLUENCES),
-                gram: Vec::new(),
-                rhs: Vec::new(),
-                w: Vec::new(),
-                qp: Vec::new(),
-                sub_gram: Vec::new(),
-                sub_rhs: Vec::new(),
-            },
-            |s, (i, inf)| solve_vertex(seq, samples, world, &moments, k, keep, extra, i, inf, s),
-        )
-        .collect()
+/// Every frame's bone motions as one matrix, so that a block of vertex trajectories times
+/// it gives each vertex's cross terms with every bone in one product: [3T, 4K] row-major,
+/// row (t, a), column (k, c): `R_tk[a][c]` for c < 3 and `t_tk[a]` for c = 3. For vertex
+/// i with trajectory v, `Σ_t (R_tk p + t_tk)·v_t = [p, 1]·(vᵀ B)[4k..4k+4]`.
+fn motion_matrix(world: &[Rigid], k: usize, frames: usize) -> Vec<f64> {
+    let cols = 4 * k;
+    let mut b = vec![0.0; 3 * frames * cols];
+    for t in 0..frames {
+        for (bone, m) in world[t * k..(t + 1) * k].iter().enumerate() {
+            for a in 0..3 {
+                let row = &mut b[(3 * t + a) * cols + 4 * bone..][..4];
+                row[0] = m.rot.col(0)[a];
+                row[1] = m.rot.col(1)[a];
+                row[2] = m.rot.col(2)[a];
+                row[3] = m.trans[a];
+            }
+        }
+    }
+    b
 }
 
+/// Vertices per block product: enough rows for the product to run at matrix speed, few
+/// enough that a block's trajectories (3T doubles per vertex) stay near 1 MB. A function of
+/// the frame count only, so the result does not depend on the thread count.
+fn block_rows(frames: usize) -> usize {
+    (131_072 / (3 * frames).max(1)).clamp(16, 256)
+}
+
+/// Updates `influences` in place; returns each vertex's squared error Σ_t |v − v̂|².
+///
+/// The cross terms Σ_t x_tk·v_t of every vertex with every bone come from one matrix
+/// product per block of vertices ([rows, 3T] trajectories × [3T, 4K] motions, f64), which
+/// also ranks the candidates by their error over all frames.
+pub fn update(seq: &Sequence, world: &[Rigid], k: usize, cfg: &SolverConfig, influences: &mut [Influences]) -> Vec<f64> {
+    let keep = cfg.max_influences.min(MAX_INFLUENCES);
+    let extra = cfg.candidates.min(k);
+    let frames = seq.frame_count;
+    let moments = PairMoments::new(world, k, frames);
+    let motions = motion_matrix(world, k, frames);
+    let rows = block_rows(frames);
+    let errors: Vec<Vec<f64>> = influences
+        .par_chunks_mut(rows)
+        .enumerate()
+        .map_init(
+            || {
+                let scratch = Scratch {
+                    candidate_err: Vec::with_capacity(k),
+                    cands: Vec::with_capacity(extra + MAX_INFLUENCES),
+                    gram: Vec::new(),
+                    rhs: Vec::new(),
+                    w: Vec::new(),
+                    qp: Vec::new(),
+                    sub_gram: Vec::new(),
+                    sub_rhs: Vec::new(),
+                };
+                (scratch, Block::default())
+            },
+            |(s, blk), (index, infs)| {
+                let first = index * rows;
+                cross_terms(seq, &motions, k, first, infs.len(), blk);
+                let width = 3 * frames;
+                infs.iter_mut()
+                    .enumerate()
+                    .map(|(r, inf)| {
+                        let c: f64 = blk.trajectories[r * width..(r + 1) * width].iter().map(|x| x * x).sum();
+                        let cross = &blk.cross[r * 4 * k..(r + 1) * 4 * k];
+                        solve_vertex(seq, &moments, cross, c, k, keep, extra, first + r, inf, s)
+                    })
+                    .collect::<Vec<f64>>()
+            },
+        )
+        .collect();
+    errors.into_iter().flatten().collect()
+}
+
+/// Fills `s.trajectories` ([rows, 3T], vertex-major) for vertices `first..first+rows` and
+/// `s.cross` ([rows, 4K]) with their product with the motion matrix.
+fn cross_terms(seq: &Sequence, motions: &[f64], k: usize, first: usize, rows: usize, s: &mut Block) {
+    let frames = seq.frame_count;
+    let width = 3 * frames;
+    s.trajectories.clear();
+    s.trajectories.resize(rows * width, 0.0);
+    for t in 0..frames {
+        let frame = &seq.frames[t * seq.vertices + first..][..rows];
+        for (r, v) in frame.iter().enumerate() {
+            let dst = &mut s.trajectories[r * width + 3 * t..][..3];
+            dst[0] = v[0] as f64;
+            dst[1] = v[1] as f64;
+            dst[2] = v[2] as f64;
+        }
+    }
+    let cols = 4 * k;
+    s.cross.clear();
+    s.cross.resize(rows * cols, 0.0);
+    // SAFETY: the three matrices are live, non-overlapping buffers of exactly
+    // rows×cols, rows×width and width×cols elements, all row-major with the strides given.
+    unsafe {
+        gemm::gemm(
+            rows,
+            cols,
+            width,
+            s.cross.as_mut_ptr(),
+            1,
+            cols as isize,
+            false,
+            s.trajectories.as_ptr(),
+            1,
+            width as isize,
+            motions.as_ptr(),
+            1,
+            cols as isize,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+}
+
+/// One vertex's weights. `cross`: [4K], its cross terms with every bone (see
+/// [`motion_matrix`]); `c`: Σ_t |v_t|².
 #[allow(clippy::too_many_arguments)]
 fn solve_vertex(
     seq: &Sequence,
-    samples: &[usize],
-    world: &[Rigid],
     moments: &PairMoments,
+    cross: &[f64],
+    c: f64,
     k: usize,
     keep: usize,
     extra: usize,
@@ -113,15 +221,13 @@ fn solve_vertex(
     s: &mut Scratch,
 ) -> f64 {
     let p = seq.rest[i];
-    // Candidates: the bones whose rigid motion alone fits the sampled trajectory best, plus
-    // the bones the vertex already uses (so the step can never lose the current solution).
+    let h = |b: usize| p.x * cross[4 * b] + p.y * cross[4 * b + 1] + p.z * cross[4 * b + 2] + cross[4 * b + 3];
+    // Candidates: the bones whose rigid motion alone fits the trajectory best over all
+    // frames (|x − v|² = G_bb − 2 h_b + c), plus the bones the vertex already uses (so the
+    // step can never lose the current solution).
     s.candidate_err.clear();
     for b in 0..k {
-        let mut e = 0.0;
-        for &t in samples {
-            e += (world[t * k + b].apply(p) - seq.pos(t, i)).length_squared();
-        }
-        s.candidate_err.push((e, b as u32));
+        s.candidate_err.push((moments.gram(b, b, p) - 2.0 * h(b), b as u32));
     }
     s.candidate_err
         .sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap_or(std::cmp::Ordering::Equal).then(a.1.cmp(&b.1)));
@@ -140,7 +246,7 @@ fn solve_vertex(
     let m = s.cands.len();
 
     // Normal equations over all frames: G_jl = Σ_t x_j·x_l (from the pair moments),
-    // h_j = Σ_t x_j·v, c = Σ_t |v|².
+    // h_j = Σ_t x_j·v (from the cross terms), c = Σ_t |v|².
     s.gram.clear();
     s.gram.resize(m * m, 0.0);
     for j in 0..m {
@@ -151,16 +257,7 @@ fn solve_vertex(
         }
     }
     s.rhs.clear();
-    s.rhs.resize(m, 0.0);
-    let mut c = 0.0;
-    for t in 0..seq.frame_count {
-        let v = seq.pos(t, i);
-        c += v.length_squared();
-        let frame = &world[t * k..(t + 1) * k];
-        for (h, &b) in s.rhs.iter_mut().zip(&s.cands) {
-            *h += frame[b as usize].apply(p).dot(v);
-        }
-    }
+    s.rhs.extend(s.cands.iter().map(|&b| h(b as usize)));
     s.w.clear();
     s.w.resize(m, 0.0);
     simplex_qp(&s.gram, &s.rhs, m, &mut s.w, &mut s.qp);
@@ -230,4 +327,44 @@ fn solve_vertex(
         *inf = canonical_influences(&out);
     }
     err.max(0.0)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use glam::DQuat;
+
+    #[test]
+    fn cross_terms_from_the_block_product_are_the_per_frame_sums() {
+        let (rest, frames) = crate::solver::synthetic::bending_cylinder(2, 7);
+        let seq = Sequence::new(&rest, &frames).unwrap();
+        let k = 3;
+        let world: Vec<Rigid> = (0..seq.frame_count * k)
+            .map(|j| {
+                let a = 0.3 * j as f64;
+                Rigid::from_quat_trans(
+                    DQuat::from_rotation_z(a) * DQuat::from_rotation_x(0.5 - a),
+                    DVec3::new(a, -1.0, 0.2 * a),
+                )
+            })
+            .collect();
+        let motions = motion_matrix(&world, k, seq.frame_count);
+        // A block that starts mid-mesh and is not a multiple of the kernel's tile.
+        let (first, rows) = (5, 37);
+        let mut block = Block::default();
+        cross_terms(&seq, &motions, k, first, rows, &mut block);
+        for r in 0..rows {
+            let i = first + r;
+            let p = seq.rest[i];
+            for b in 0..k {
+                let direct: f64 = (0..seq.frame_count).map(|t| world[t * k + b].apply(p).dot(seq.pos(t, i))).sum();
+                let c = &block.cross[r * 4 * k + 4 * b..][..4];
+                let from_block = p.x * c[0] + p.y * c[1] + p.z * c[2] + c[3];
+                assert!(
+                    (direct - from_block).abs() < 1e-9 * (1.0 + direct.abs()),
+                    "vertex {i} bone {b}: {direct} vs {from_block}"
+                );
+            }
+        }
+    }
 }
