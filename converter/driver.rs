@@ -109,6 +109,10 @@ pub fn convert_with(
         }
     };
     let rig = rigmo::solver::quantize_rig(&seq, rig, opts.weights.scale(), QUANTIZED_REFIT_SWEEPS);
+    // Bones whose weights all rounded to zero are no longer in the file.
+    let mut solve = solve;
+    solve.bones_pruned += solve.bones_used - rig.bone_count();
+    solve.bones_used = rig.bone_count();
     let seconds_solve = started.elapsed().as_secs_f64();
     let started = Instant::now();
     let metrics = measure(mesh, &rest, &rig, opts.chamfer_frames);

@@ -282,19 +282,29 @@ fn finish(seq: &Sequence, state: State, mut report: SolveReport, k_req: usize, d
 /// `sweeps` transform steps, so the error rigmo reports is the error of the file.
 /// Without the refit, bones that cancel each other through tiny weights (for example
 /// ±10⁴-diagonal motions of a bone weighted 1e-7) stop cancelling once a weight rounds to
-/// zero. Each sweep lowers the error for the rounded weights; the Gaussians are kept.
+/// zero. Each sweep lowers the error for the rounded weights; the Gaussians are kept. A
+/// bone all of whose weights round to zero is dropped (the rest keep their order), so the
+/// file has no joint that moves nothing.
 pub fn quantize_rig(seq: &Sequence, rig: Rig, scale: u32, sweeps: usize) -> Rig {
-    let k = rig.bone_count();
     let influences: Vec<Influences> = rig
         .influences
         .iter()
         .map(|inf| crate::skinning::quantize_influences(inf, scale))
         .collect();
-    let mut world: Vec<Rigid> = (0..rig.frame_count()).flat_map(|t| rig.bone_transforms(t)).collect();
+    let world: Vec<Rigid> = (0..rig.frame_count()).flat_map(|t| rig.bone_transforms(t)).collect();
+    let mut used = vec![false; rig.bone_count()];
+    for inf in &influences {
+        for (b, _) in inf.iter() {
+            used[b as usize] = true;
+        }
+    }
+    let bones: Vec<GaussianBone> = rig.bones.into_iter().zip(&used).filter(|(_, u)| **u).map(|(g, _)| g).collect();
+    let (influences, mut world, k) = prune(influences, world, used.len(), rig.root.len());
+    debug_assert_eq!(k, bones.len());
     for _ in 0..sweeps {
         transforms::update(seq, &influences, &mut world, k);
     }
-    Rig::from_world_tracks(rig.bones, influences, rig.root, &world)
+    Rig::from_world_tracks(bones, influences, rig.root, &world)
 }
 
 /// Solves from given initial weights (for example the RigMo network's Gaussian skinning)

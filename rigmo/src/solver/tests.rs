@@ -262,6 +262,47 @@ fn quantize_rig_refits_the_transforms_to_the_rounded_weights() {
 }
 
 #[test]
+fn quantize_rig_drops_bones_whose_weights_all_round_to_zero() {
+    let (rest, frames) = bending_cylinder(3, 30);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let cfg = SolverConfig {
+        bones: 3,
+        iterations: 5,
+        ..Default::default()
+    };
+    let (rig, _) = solve(&seq, &cfg, &mut quiet).unwrap();
+    let k = rig.bone_count();
+    let base = rig_e_rms(&seq, &quantize_rig(&seq, rig.clone(), 65535, 2));
+    // A fourth bone with a wild motion and a weight of 1e-7 on every vertex.
+    let faint = k as u32;
+    let mut bones = rig.bones.clone();
+    bones.push(bones[0].clone());
+    let mut world: Vec<Rigid> = Vec::new();
+    for t in 0..seq.frame_count {
+        world.extend(rig.bone_transforms(t));
+        world.push(Rigid::translation(DVec3::splat(1e4 * (t as f64 + 1.0))));
+    }
+    let mut influences = rig.influences.clone();
+    for inf in influences.iter_mut() {
+        let slot = inf.count();
+        if slot < MAX_INFLUENCES {
+            inf.bones[slot] = faint;
+            inf.weights[slot] = 1e-7;
+        }
+    }
+    let with_faint = Rig::from_world_tracks(bones, influences, rig.root.clone(), &world);
+    let quantized = quantize_rig(&seq, with_faint, 65535, 2);
+    assert_eq!(quantized.bone_count(), k, "the faint bone is gone");
+    assert_eq!(quantized.used_bones(), k);
+    assert!(quantized.influences.iter().all(|inf| inf.iter().all(|(b, _)| (b as usize) < k)));
+    let e = rig_e_rms(&seq, &quantized);
+    assert!(
+        (e - base).abs() <= 1e-6 * (1.0 + base),
+        "error {e} against {base} without the faint bone"
+    );
+}
+
+#[test]
 fn weights_over_more_bones_than_requested_keep_the_heaviest() {
     let (rest, frames) = bending_cylinder(3, 30);
     let seq = Sequence::new(&rest, &frames).unwrap();
