@@ -158,13 +158,13 @@ pub struct SettingsArgs {
     /// Influences per vertex (1-4). [default: 4]
     #[arg(long)]
     pub max_influences: Option<usize>,
-    /// Maximum solver iterations; the solve stops earlier once --tolerance says it has converged. [default: 60]
+    /// Maximum solver iterations; the solve stops earlier at a stall (see --tolerance) that moving a bone does not fix. [default: 60]
     #[arg(long)]
     pub iterations: Option<usize>,
-    /// Stop when E_RMS improves by less than this fraction for --patience iterations. [default: 0.001]
+    /// A stall: E_RMS improving by less than this fraction for --patience iterations. At a stall the least useful bone moves to the worst-fit region and the solve goes on (with 8 or more iterations left); it stops at a stall that brings no gain since the last move. [default: 0.001]
     #[arg(long)]
     pub tolerance: Option<f64>,
-    /// [default: 3]
+    /// Iterations below --tolerance that make a stall. [default: 3]
     #[arg(long)]
     pub patience: Option<usize>,
     /// Seed for the cluster-splitting choice; the same seed gives the same bytes. [default: 0]

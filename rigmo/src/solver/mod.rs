@@ -31,7 +31,8 @@ pub struct SolverConfig {
     pub max_influences: usize,
     /// Upper bound on weight/transform alternations.
     pub iterations: usize,
-    /// Stop when E_RMS improves by less than this fraction for `patience` iterations.
+    /// A stall is E_RMS improving by less than this fraction for `patience` iterations;
+    /// the solve stops at one, after moving a bone if that still helps (see `alternate`).
     pub tolerance: f64,
     pub patience: usize,
     /// Picks among near-worst vertices when splitting clusters; the same seed gives the
