@@ -492,7 +492,8 @@ impl State {
 }
 
 /// Iterations a bone swap needs at least: the moved bone and its neighbours take a few
-/// alternations to settle (on the shared MD2 sequences the gain came within 5-10).
+/// alternations to settle (on the shared MD2 sequences the next stall came 7-10
+/// iterations after a swap).
 const SWAP_MIN_ITERATIONS: usize = 8;
 
 /// Runs up to `iterations` weight/transform alternations on `state`; keeps the best rig.
