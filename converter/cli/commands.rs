@@ -152,7 +152,7 @@ pub struct SettingsArgs {
     /// Pipeline preset (TOML or JSON; schemas/config.schema.json). Flags override it.
     #[arg(long, value_name = "FILE")]
     pub config: Option<PathBuf>,
-    /// Bones requested (K). Fewer are used only when more cannot lower the error. [default: 32]
+    /// Bones requested (K, at most 4096). Fewer are used only when more cannot lower the error. [default: 32]
     #[arg(long)]
     pub bones: Option<usize>,
     /// Influences per vertex (1-4). [default: 4]

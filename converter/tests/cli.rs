@@ -91,6 +91,7 @@ fn exit_codes_are_documented_ones() {
         2
     );
     assert_eq!(exit_code(&["convert", fox().to_str().unwrap(), "--bones", "0", "-o", out]), 2);
+    assert_eq!(exit_code(&["convert", fox().to_str().unwrap(), "--bones", "5000", "-o", out]), 2);
     // 3: unreadable input.
     assert_eq!(exit_code(&["convert", "/nonexistent/a.pc2", "-o", out]), 3);
     // 4: invalid input: truncated cache, wrong magic, missing topology.

@@ -579,6 +579,11 @@ fn alternate(
     }
 }
 
+/// Most bones a solve takes: the weight step's per-pair moments are K² entries of 104
+/// bytes (1.7 GB at 4096), so more would exhaust memory rather than fail clearly. Well
+/// below glTF's 16-bit joint indices.
+pub const MAX_BONES: usize = 4096;
+
 fn validate(cfg: &SolverConfig) -> Result<(), RigError> {
     if cfg.bones == 0 {
         return Err(RigError::InvalidOption {
@@ -586,10 +591,10 @@ fn validate(cfg: &SolverConfig) -> Result<(), RigError> {
             reason: "must be at least 1".into(),
         });
     }
-    if cfg.bones > 65534 {
+    if cfg.bones > MAX_BONES {
         return Err(RigError::InvalidOption {
             name: "bones",
-            reason: "at most 65534 (glTF joint indices are 16-bit)".into(),
+            reason: format!("at most {MAX_BONES} (the weight step's tables of bone pairs grow as K²: 1.7 GB at {MAX_BONES})"),
         });
     }
     if !(1..=MAX_INFLUENCES).contains(&cfg.max_influences) {
