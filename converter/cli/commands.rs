@@ -7,7 +7,7 @@ use rigmo_converter::writers::{
     self, cache,
     gltf::{GltfOptions, WeightEncoding},
 };
-use rigmo_converter::{convert, exit_code, report, AnimatedMesh, ConvertError, ConvertOptions, Settings};
+use rigmo_converter::{exit_code, report, AnimatedMesh, ConvertError, ConvertOptions, Settings};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -49,9 +49,10 @@ pub enum Command {
     /// Print what a reader sees in a cache: vertices, frames, fps, bounding box, topology.
     #[command(after_help = AFTER_HELP)]
     Inspect(InspectArgs),
-    /// Convert sequence folders (mesh.obj + anim.pc2, fps from meta.json when present) and
-    /// print a table: N, T, bones asked/used, E_RMS, max error, Chamfer L1/L2, seconds per
-    /// stage, peak memory. Nothing is written.
+    /// Convert sequence folders (mesh.obj + anim.pc2, fps from meta.json when present) as
+    /// convert does with the same --bones and --init, and print a table: N, T, bones
+    /// asked/used, E_RMS, max error, Chamfer L1/L2, seconds per stage, peak memory. Nothing
+    /// is written.
     #[command(after_help = AFTER_HELP)]
     Bench(BenchArgs),
     /// Rewrite an input as a plain cache, exactly as the reader sees it (no rig): a sequence
@@ -115,6 +116,12 @@ pub struct BenchArgs {
     /// Chamfer frames per sequence (evenly spaced; 0 = all).
     #[arg(long, default_value_t = 20)]
     pub chamfer_frames: usize,
+    /// Solver initialisation, as `convert --init`.
+    #[arg(long, default_value = "auto", value_parser = ["auto", "cluster", "network", "network-weights"])]
+    pub init: String,
+    /// Trained RigMo network weights for the network initialisations, as `convert --model`.
+    #[arg(long, value_name = "MODEL.safetensors")]
+    pub model: Option<PathBuf>,
 }
 
 #[derive(Args, Debug)]
@@ -375,7 +382,18 @@ fn run_bench(args: BenchArgs) -> Result<i32, ConvertError> {
             chamfer_frames: args.chamfer_frames,
             ..ConvertOptions::default()
         };
-        let c = match convert(&mesh, &opts, &mut |_| {}) {
+        // The same start as `convert` with these settings, so the table matches its output.
+        let settings = Settings {
+            init: args.init.clone(),
+            ..Settings::default()
+        };
+        let network = match settings.network_start() {
+            Some(start) => Some((cached_network(args.model.as_deref())?, start)),
+            None => None,
+        };
+        let solved =
+            rigmo_converter::driver::convert_with(&mesh, &opts, network.as_ref().map(|(m, start)| (m.as_ref(), *start)), &mut |_| {});
+        let c = match solved {
             Ok(c) => c,
             Err(e) => {
                 eprintln!("rigmo: error: {e}");

@@ -343,3 +343,38 @@ fn a_skinned_glb_rigmo_wrote_reads_back_as_its_reconstruction() {
     assert_eq!(o.status.code(), Some(4));
     assert!(String::from_utf8_lossy(&o.stderr).contains("KHR_mesh_quantization"));
 }
+
+#[test]
+fn bench_measures_what_convert_writes() {
+    // fox_walk is where the default start (clustering and the network) and clustering
+    // alone end apart, so a bench that skipped the network would print another E_RMS.
+    let seq = golden_dir().join("fox_walk");
+    let d = tmp("bench");
+    let e_rms_of = |line: &str, column: usize| -> String { line.split('|').nth(column).unwrap().trim().to_string() };
+    let convert = |init: &str| {
+        let out = rigmo()
+            .args(["convert", seq.join("anim.pc2").to_str().unwrap(), "--init", init, "-o"])
+            .arg(d.join(format!("{init}.glb")))
+            .output()
+            .unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let line = String::from_utf8(out.stdout).unwrap();
+        let at = line.find("E_RMS ").unwrap() + 6;
+        line[at..].split(',').next().unwrap().to_string()
+    };
+    let bench = |init: &str| {
+        let out = rigmo().args(["bench", seq.to_str().unwrap(), "--init", init]).output().unwrap();
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        let table = String::from_utf8(out.stdout).unwrap();
+        let row = table
+            .lines()
+            .find(|l| l.starts_with("| fox_walk"))
+            .expect("a row for fox_walk")
+            .to_string();
+        e_rms_of(&row, 5)
+    };
+    let (auto, cluster) = (convert("auto"), convert("cluster"));
+    assert_ne!(auto, cluster, "the two starts end apart on this sequence");
+    assert_eq!(bench("auto"), auto);
+    assert_eq!(bench("cluster"), cluster);
+}
