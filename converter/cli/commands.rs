@@ -7,7 +7,7 @@ use rigmo_converter::writers::{
     self, cache,
     gltf::{GltfOptions, WeightEncoding},
 };
-use rigmo_converter::{exit_code, report, AnimatedMesh, ConvertError, ConvertOptions, Settings};
+use rigmo_converter::{exit_code, report, AnimatedMesh, ConvertError, NetworkStart, Settings};
 use std::io::IsTerminal;
 use std::path::{Path, PathBuf};
 use std::time::Instant;
@@ -374,25 +374,24 @@ fn run_bench(args: BenchArgs) -> Result<i32, ConvertError> {
             }
         };
         let read_s = t0.elapsed().as_secs_f64();
-        let opts = ConvertOptions {
+        // The settings `convert` would use with these flags, so the table matches its output.
+        let settings = Settings {
             solver: SolverConfig {
                 bones: args.bones,
                 ..SolverConfig::default()
             },
             chamfer_frames: args.chamfer_frames,
-            ..ConvertOptions::default()
-        };
-        // The same start as `convert` with these settings, so the table matches its output.
-        let settings = Settings {
             init: args.init.clone(),
+            model: args.model.clone(),
             ..Settings::default()
         };
-        let network = match settings.network_start() {
-            Some(start) => Some((cached_network(args.model.as_deref())?, start)),
-            None => None,
-        };
-        let solved =
-            rigmo_converter::driver::convert_with(&mesh, &opts, network.as_ref().map(|(m, start)| (m.as_ref(), *start)), &mut |_| {});
+        let network = network_for(&settings)?;
+        let solved = rigmo_converter::driver::convert_with(
+            &mesh,
+            &settings.convert_options(),
+            network.as_ref().map(|(m, start)| (m.as_ref(), *start)),
+            &mut |_| {},
+        );
         let c = match solved {
             Ok(c) => c,
             Err(e) => {
@@ -578,6 +577,14 @@ pub(crate) fn bad_arg(path: &Path, reason: &str) -> ConvertError {
 const SHIPPED_WEIGHTS: &[u8] = include_bytes!("../../models/rigmo-cpu.safetensors");
 const SHIPPED_CONFIG: &[u8] = include_bytes!("../../models/rigmo-cpu.json");
 
+/// The network and how it starts the solver, for the settings' `init` (none for cluster).
+fn network_for(settings: &Settings) -> Result<Option<(std::sync::Arc<rigmo::network::RigMoVae>, NetworkStart)>, ConvertError> {
+    match settings.network_start() {
+        Some(start) => Ok(Some((cached_network(settings.model.as_deref())?, start))),
+        None => Ok(None),
+    }
+}
+
 /// [`network_or_shipped`], loaded once per process and model: a batch converts every
 /// asset with the same weights, so it loads (and checks) them once. Failures are not
 /// kept, so each asset that needs a broken model reports the error itself.
@@ -725,10 +732,7 @@ pub(crate) fn convert_asset(
     for w in &mesh.source.warnings {
         tracing::warn!("{}: {w}", mesh.source.path.display());
     }
-    let network = match settings.network_start() {
-        Some(start) => Some((cached_network(settings.model.as_deref())?, start)),
-        None => None,
-    };
+    let network = network_for(settings)?;
     let converted = rigmo_converter::driver::convert_with(
         &mesh,
         &settings.convert_options(),

@@ -113,6 +113,24 @@ pub fn canonical_influences(inf: &Influences) -> Influences {
     out
 }
 
+/// The influences left when some bones go: `renumber` gives each kept bone's new index
+/// (`None` drops it); the remaining weights are scaled to sum to one, in canonical form.
+/// `None` when no weight is left.
+pub fn retain_influences(inf: &Influences, renumber: impl Fn(u32) -> Option<u32>) -> Option<Influences> {
+    let mut out = Influences::default();
+    let mut total = 0.0;
+    for (slot, (b, w)) in inf.iter().filter_map(|(b, w)| renumber(b).map(|nb| (nb, w))).enumerate() {
+        out.bones[slot] = b;
+        out.weights[slot] = w;
+        total += w;
+    }
+    if total <= 0.0 {
+        return None;
+    }
+    out.weights.iter_mut().for_each(|w| *w /= total);
+    Some(canonical_influences(&out))
+}
+
 /// Quantises weights that sum to one into integers summing exactly to `scale`; the
 /// rounding remainder goes to the largest weight.
 pub fn quantize_weights(weights: &[f64; 4], scale: u32) -> [u32; 4] {

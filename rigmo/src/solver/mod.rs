@@ -271,6 +271,7 @@ fn finish(seq: &Sequence, state: State, mut report: SolveReport, k_req: usize, d
     report.e_rms_history = state.history.clone();
     report.bones_reseeded = state.reseeded;
     let (influences, world, kept) = prune(state.influences, state.world, state.k, seq.frame_count);
+    let kept = kept.len();
     report.bones_used = kept;
     report.bones_pruned = k_req - kept.min(k_req);
     let bones = fit_gaussians(seq.rest, &influences, kept, diag);
@@ -293,15 +294,9 @@ pub fn quantize_rig(seq: &Sequence, rig: Rig, scale: u32, sweeps: usize) -> Rig 
         .map(|inf| crate::skinning::quantize_influences(inf, scale))
         .collect();
     let world: Vec<Rigid> = (0..rig.frame_count()).flat_map(|t| rig.bone_transforms(t)).collect();
-    let mut used = vec![false; rig.bone_count()];
-    for inf in &influences {
-        for (b, _) in inf.iter() {
-            used[b as usize] = true;
-        }
-    }
-    let bones: Vec<GaussianBone> = rig.bones.into_iter().zip(&used).filter(|(_, u)| **u).map(|(g, _)| g).collect();
-    let (influences, mut world, k) = prune(influences, world, used.len(), rig.root.len());
-    debug_assert_eq!(k, bones.len());
+    let (influences, mut world, kept) = prune(influences, world, rig.bone_count(), rig.frame_count());
+    let bones: Vec<GaussianBone> = kept.iter().map(|&b| rig.bones[b].clone()).collect();
+    let k = bones.len();
     for _ in 0..sweeps {
         transforms::update(seq, &influences, &mut world, k);
     }
@@ -369,19 +364,9 @@ fn keep_heaviest_bones(rest: &[DVec3], influences: &[Influences], k: usize, keep
     rest.iter()
         .zip(influences)
         .map(|(p, inf)| {
-            let mut out = Influences::default();
-            let mut total = 0.0;
-            for (slot, (b, w)) in inf.iter().filter(|(b, _)| new_index[*b as usize] != u32::MAX).enumerate() {
-                out.bones[slot] = new_index[b as usize];
-                out.weights[slot] = w;
-                total += w;
-            }
-            if total > 0.0 {
-                out.weights.iter_mut().for_each(|w| *w /= total);
-                crate::skinning::canonical_influences(&out)
-            } else {
-                Influences::one_hot(init::nearest_point(&centroid, *p) as u32)
-            }
+            let renumber = |b: u32| Some(new_index[b as usize]).filter(|&nb| nb != u32::MAX);
+            crate::skinning::retain_influences(inf, renumber)
+                .unwrap_or_else(|| Influences::one_hot(init::nearest_point(&centroid, *p) as u32))
         })
         .collect()
 }
@@ -707,19 +692,7 @@ fn swap_weakest_bone(seq: &Sequence, influences: &mut [Influences], world: &mut 
         let Some(c) = costs.iter().find(|c| c.bone == weakest) else {
             continue;
         };
-        let mut out = Influences::default();
-        let mut total = 0.0;
-        for (slot, (b, w)) in inf.iter().filter(|(b, _)| *b != weakest).enumerate() {
-            out.bones[slot] = b;
-            out.weights[slot] = w;
-            total += w;
-        }
-        *inf = if total > 0.0 {
-            out.weights.iter_mut().for_each(|w| *w /= total);
-            crate::skinning::canonical_influences(&out)
-        } else {
-            Influences::one_hot(c.fallback)
-        };
+        *inf = crate::skinning::retain_influences(inf, |b| (b != weakest).then_some(b)).unwrap_or(Influences::one_hot(c.fallback));
     }
     reseed_dead_bones(seq, influences, world, k, vertex_err, diag) > 0
 }
@@ -781,7 +754,8 @@ fn removal_costs(seq: &Sequence, inf: &Influences, world: &[Rigid], k: usize, i:
 }
 
 /// Removes bones that carry no weight and renumbers the rest in their original order.
-fn prune(mut influences: Vec<Influences>, world: Vec<Rigid>, k: usize, frames: usize) -> (Vec<Influences>, Vec<Rigid>, usize) {
+/// Returns the influences, the tracks [T, K'] and the original index of each kept bone.
+fn prune(mut influences: Vec<Influences>, world: Vec<Rigid>, k: usize, frames: usize) -> (Vec<Influences>, Vec<Rigid>, Vec<usize>) {
     let mut used = vec![false; k];
     for inf in &influences {
         for (b, _) in inf.iter() {
@@ -789,12 +763,10 @@ fn prune(mut influences: Vec<Influences>, world: Vec<Rigid>, k: usize, frames: u
         }
     }
     let mut remap = vec![u32::MAX; k];
-    let mut kept = 0;
-    for b in 0..k {
-        if used[b] {
-            remap[b] = kept as u32;
-            kept += 1;
-        }
+    let mut next = 0;
+    for b in (0..k).filter(|&b| used[b]) {
+        remap[b] = next;
+        next += 1;
     }
     for inf in influences.iter_mut() {
         for slot in 0..MAX_INFLUENCES {
@@ -806,13 +778,10 @@ fn prune(mut influences: Vec<Influences>, world: Vec<Rigid>, k: usize, frames: u
         }
         *inf = crate::skinning::canonical_influences(inf);
     }
-    let mut out = Vec::with_capacity(frames * kept);
-    for t in 0..frames {
-        for b in 0..k {
-            if used[b] {
-                out.push(world[t * k + b]);
-            }
-        }
+    let kept: Vec<usize> = (0..k).filter(|&b| used[b]).collect();
+    let mut out = Vec::with_capacity(frames * kept.len());
+    for frame in world.chunks(k.max(1)).take(frames) {
+        out.extend(kept.iter().map(|&b| frame[b]));
     }
     (influences, out, kept)
 }
