@@ -165,10 +165,10 @@ pub struct SettingsArgs {
     /// Influences per vertex (1-4). [default: 4]
     #[arg(long)]
     pub max_influences: Option<usize>,
-    /// Maximum solver iterations; the solve stops earlier at a stall (see --tolerance) that moving a bone does not fix. [default: 60]
+    /// Maximum solver iterations; the solve stops earlier where moving bones has stopped paying (see --tolerance). [default: 100]
     #[arg(long)]
     pub iterations: Option<usize>,
-    /// A stall: E_RMS improving by less than this fraction for --patience iterations. At a stall the least useful bone moves to the worst-fit region and the solve goes on (with 8 or more iterations left); it stops at a stall that brings no gain since the last move. [default: 0.001]
+    /// When the solve stops: at a stall, E_RMS improving by less than this fraction for --patience iterations. Before that, a stall at 10× this moves the least useful bone to the worst-fit region and the solve goes on (with 8 or more iterations left); each move that does not beat the pace of the descent before it sends the solve back to its best rig and divides the stall level by √10, so a third such move ends it. [default: 0.001]
     #[arg(long)]
     pub tolerance: Option<f64>,
     /// Iterations below --tolerance that make a stall. [default: 3]

@@ -55,10 +55,11 @@ impl Default for SolverConfig {
         SolverConfig {
             bones: 32,
             max_influences: 4,
-            // The alternation still gains 0.2-0.5% per iteration at 30 on most real
-            // sequences (E_RMS 10-22% lower at 60 on the shared ones that do not stop
-            // earlier); the tolerance ends the solve sooner where it has converged.
-            iterations: 60,
+            // The alternation, with its bone swaps, still gains at 60: 100 lowered E_RMS
+            // against 60 on 10 of 11 non-exact sequences measured and matched it on the
+            // 11th (by 10% in geometric mean, 28% on fox_run) for 1.44× the time. The
+            // tolerance ends the solve sooner where it has converged.
+            iterations: 100,
             tolerance: 1e-3,
             patience: 3,
             seed: 0,
@@ -476,18 +477,33 @@ impl State {
     }
 }
 
-/// Iterations a bone swap needs at least: the moved bone and its neighbours take a few
-/// alternations to settle (on the shared MD2 sequences the next stall came 7-10
-/// iterations after a swap).
+/// Iterations a bone swap needs at least, and gets before its outcome is judged: the moved
+/// bone and its neighbours take a few alternations to settle (on the shared MD2 sequences
+/// the next stall came 7-10 iterations after a swap).
 const SWAP_MIN_ITERATIONS: usize = 8;
 
+/// With swaps on, a stall first means improving by less than this many times `tolerance`
+/// per iteration. Swapping at the 0.1% stall alone left most solves descending slowly
+/// towards a poor bone layout: over 10 shared sequences and a soft-body cache, starting at
+/// 10× lowered E_RMS by 4.5% (geometric mean) at 60 and at 120 iterations, against 0.4%
+/// and 0.2% for 3× (measured with `rigmo convert`, in the session-7 note on issue 6).
+const SWAP_LEVEL_START: f64 = 10.0;
+
+/// Each swap that does not pay divides the stall level by this, so after two the solve is
+/// back at `tolerance`, where the next unpaid stall ends it. Where swaps keep failing
+/// (smooth soft bodies) the plain descent gets the iterations.
+const SWAP_LEVEL_STEP: f64 = 3.162_277_660_168_379_5; // √10
+
 /// Runs up to `iterations` weight/transform alternations on `state`; keeps the best rig.
-/// On a stall (`patience` iterations improving by less than `tolerance`) it stops, unless
-/// `swaps` is set and enough iterations are left: then the least useful bone of the best
-/// rig is moved to the worst-fit region ([`swap_weakest_bone`]) and the alternation goes
-/// on, until a stall finds no improvement since the last swap. A stall is a local minimum
-/// of the bone layout, not convergence; a bone whose removal costs little is worth more
-/// where the fit is worst. Starts being compared (pilots, halving) run without swaps.
+/// Without `swaps` (starts being compared: pilots, halving) it stops at a stall: `patience`
+/// iterations improving by less than `tolerance`. With `swaps`, a stall (at a level that
+/// starts at [`SWAP_LEVEL_START`]× `tolerance`) moves the least useful bone of the best rig
+/// to the worst-fit region ([`swap_weakest_bone`]) and the alternation goes on. A swap
+/// pays when, [`SWAP_MIN_ITERATIONS`] or more iterations later, the best rig beats the
+/// pace the descent had before it; one that does not pay sends the solve back to the best
+/// rig and lowers the level by [`SWAP_LEVEL_STEP`]; below `tolerance` the solve stops. A
+/// stall is often a local minimum of the bone layout, not convergence: a bone whose
+/// removal costs little is worth more where the fit is worst.
 #[allow(clippy::too_many_arguments)]
 fn alternate(
     seq: &Sequence,
@@ -504,7 +520,14 @@ fn alternate(
     let mut e_rms = crate::metrics::e_rms_from_sum(state.err, n, t_count, diag);
     let mut stalls = 0;
     let mut done = 0;
-    let mut best_before_swap: Option<f64> = None;
+    // The stall level starts above --tolerance when swaps are on; each swap that does not
+    // pay lowers it, and an unpaid stall below --tolerance ends the solve.
+    let mut level = if swaps { cfg.tolerance * SWAP_LEVEL_START } else { cfg.tolerance };
+    // The best error, the descent's pace and the iteration count when the last swap was
+    // made, while its outcome is pending.
+    let mut pending_swap: Option<(f64, f64, usize)> = None;
+    let mut since_swap = 0;
+    let mut failed_from: Option<f64> = None;
     while done < iterations {
         if e_rms <= EXACT_E_RMS {
             break;
@@ -538,7 +561,9 @@ fn alternate(
         }
         let improvement = if e_rms > 0.0 { (e_rms - next) / e_rms } else { 0.0 };
         e_rms = next;
-        if reseeded > 0 || improvement >= cfg.tolerance {
+        since_swap += 1;
+        let settling = pending_swap.is_some() && since_swap < SWAP_MIN_ITERATIONS;
+        if reseeded > 0 || improvement >= level || settling {
             stalls = 0;
             continue;
         }
@@ -546,11 +571,43 @@ fn alternate(
         if stalls < cfg.patience {
             continue;
         }
-        let improved_since_swap = best_before_swap.is_none_or(|before| state.err < before);
-        if !swaps || k < 2 || iterations - done < SWAP_MIN_ITERATIONS || !improved_since_swap {
+        // A stall.
+        if !swaps || k < 2 || iterations - done < SWAP_MIN_ITERATIONS {
             break;
         }
-        best_before_swap = Some(state.err);
+        // How the last swap did: one that brought no gain at all sends the level straight
+        // back to --tolerance; one that gained less than the descent's pace before it (or
+        // one that would repeat a failed swap from the same best rig) divides it.
+        let (failed, useless) = match pending_swap.take() {
+            Some((before, pace, at)) => {
+                let since = (state.iterations_done - at) as i32;
+                // Squared error: the E_RMS pace, squared, per iteration.
+                (state.err >= before * ((1.0 - pace) * (1.0 - pace)).powi(since), state.err >= before)
+            }
+            None => (failed_from == Some(state.err), false),
+        };
+        if failed {
+            // Back to the best rig, and a stricter stall before the next swap.
+            failed_from = Some(state.err);
+            level = if useless { cfg.tolerance } else { level / SWAP_LEVEL_STEP };
+            if level < cfg.tolerance * (1.0 - 1e-9) {
+                break;
+            }
+            influences.clone_from(&state.influences);
+            world.clone_from(&state.world);
+            e_rms = crate::metrics::e_rms_from_sum(state.err, n, t_count, diag);
+            stalls = 0;
+            continue;
+        }
+        // The pace of the descent over the stall, in E_RMS per iteration.
+        let h = &state.history;
+        let span = cfg.patience.min(h.len().saturating_sub(1)).max(1);
+        let pace = if h.len() > span && h[h.len() - 1 - span] > 0.0 {
+            (1.0 - (h[h.len() - 1] / h[h.len() - 1 - span]).powf(1.0 / span as f64)).max(0.0)
+        } else {
+            0.0
+        };
+        pending_swap = Some((state.err, pace, state.iterations_done));
         influences.clone_from(&state.influences);
         world.clone_from(&state.world);
         let vertex_err = transforms::vertex_errors(seq, &influences, &world, k);
@@ -558,6 +615,7 @@ fn alternate(
             break;
         }
         state.reseeded += 1;
+        since_swap = 0;
         let err = transforms::update(seq, &influences, &mut world, k);
         e_rms = crate::metrics::e_rms_from_sum(err, n, t_count, diag);
         stalls = 0;

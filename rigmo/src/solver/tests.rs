@@ -415,8 +415,9 @@ fn a_stalled_solve_moves_its_least_useful_bone_to_the_worst_fit() {
 
 #[test]
 fn solves_that_stall_early_are_no_worse_with_swaps() {
-    // Three bones for a four-segment cylinder stall in a local minimum; swaps may only
-    // keep or lower the best error, and the report counts them as re-seeded bones.
+    // Three bones for a four-segment cylinder stall in a local minimum where no bone is
+    // worth moving: the swaps do not pay, so the solve goes back to the best rig and the
+    // plain stall, and ends no worse; the report counts them as re-seeded bones.
     let (rest, frames) = bending_cylinder(4, 30);
     let seq = Sequence::new(&rest, &frames).unwrap();
     let cfg = SolverConfig {
@@ -436,4 +437,42 @@ fn solves_that_stall_early_are_no_worse_with_swaps() {
     assert!(plain.iterations_done < cfg.iterations, "the plain solve stalls early");
     assert!(swapped.iterations_done > plain.iterations_done, "swaps go on after the stall");
     assert!(swapped.reseeded > plain.reseeded, "swaps are counted");
+}
+
+#[test]
+fn a_swap_that_does_not_pay_resumes_the_descent_from_the_best_rig() {
+    // Two bones share the first segment of a three-segment cylinder, one has to explain the
+    // other two. The plain descent moves the layout itself, 1-2% an iteration, so it does
+    // not stall at this tolerance; the swapping solve stalls at the early level, and its
+    // swap is worse than the descent. It must then go back to the best rig, where the next
+    // iteration gives exactly what the plain descent gave.
+    let (rest, frames) = bending_cylinder(3, 30);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let labels: Vec<u32> = rest
+        .iter()
+        .enumerate()
+        .map(|(i, p)| if p.x < 1.0 { (i % 2) as u32 } else { 2 })
+        .collect();
+    let cfg = SolverConfig {
+        bones: 3,
+        tolerance: 0.002,
+        ..Default::default()
+    };
+    let run = |swaps: bool| {
+        let mut state = State::from_labels(&seq, &labels, seq.diagonal());
+        alternate(&seq, &cfg, &mut state, cfg.iterations, swaps, seq.diagonal(), &mut quiet);
+        state
+    };
+    let (plain, swapped) = (run(false), run(true));
+    assert_eq!(plain.iterations_done, cfg.iterations, "the plain descent does not stall");
+    let at = swapped
+        .history
+        .windows(2)
+        .position(|w| w[1] > w[0])
+        .expect("a swap raises the error");
+    assert_eq!(swapped.history[..=at], plain.history[..=at], "the same descent up to the swap");
+    assert!(swapped.reseeded > 0, "the swap is counted");
+    let resumed = swapped.history[at + 1..].iter().position(|&e| e == plain.history[at + 1]);
+    assert!(resumed.is_some(), "the descent resumes from the rig before the swap");
+    assert!(swapped.err < swapped.history[at], "and goes on improving");
 }
