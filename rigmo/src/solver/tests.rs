@@ -382,17 +382,24 @@ fn successive_halving_keeps_the_better_start_whatever_its_place() {
     assert_eq!((picked.err, picked.iterations_done), (err, iterations));
 }
 
-#[test]
-fn a_stalled_solve_moves_its_least_useful_bone_to_the_worst_fit() {
-    // Bones 0 and 1 share the first segment of a three-segment cylinder (each alone
-    // explains it, so either is free to go); bone 2 has to explain the other two segments.
+/// A three-segment bending cylinder labelled with bones 0 and 1 alternating on its first
+/// segment and bone 2 on the other two: a bone layout a swap can fix.
+fn two_bones_on_the_first_of_three_segments() -> (Vec<DVec3>, Vec<[f32; 3]>, Vec<u32>) {
     let (rest, frames) = bending_cylinder(3, 30);
-    let seq = Sequence::new(&rest, &frames).unwrap();
-    let labels: Vec<u32> = rest
+    let labels = rest
         .iter()
         .enumerate()
         .map(|(i, p)| if p.x < 1.0 { (i % 2) as u32 } else { 2 })
         .collect();
+    (rest, frames, labels)
+}
+
+#[test]
+fn a_stalled_solve_moves_its_least_useful_bone_to_the_worst_fit() {
+    // Bones 0 and 1 share the first segment (each alone explains it, so either is free to
+    // go); bone 2 has to explain the other two segments.
+    let (rest, frames, labels) = two_bones_on_the_first_of_three_segments();
+    let seq = Sequence::new(&rest, &frames).unwrap();
     let k = 3;
     let mut influences: Vec<Influences> = labels.iter().map(|&l| Influences::one_hot(l)).collect();
     let mut world = transforms::fit_hard(&seq, &labels, k);
@@ -446,13 +453,8 @@ fn a_swap_that_does_not_pay_resumes_the_descent_from_the_best_rig() {
     // not stall at this tolerance; the swapping solve stalls at the early level, and its
     // swap is worse than the descent. It must then go back to the best rig, where the next
     // iteration gives exactly what the plain descent gave.
-    let (rest, frames) = bending_cylinder(3, 30);
+    let (rest, frames, labels) = two_bones_on_the_first_of_three_segments();
     let seq = Sequence::new(&rest, &frames).unwrap();
-    let labels: Vec<u32> = rest
-        .iter()
-        .enumerate()
-        .map(|(i, p)| if p.x < 1.0 { (i % 2) as u32 } else { 2 })
-        .collect();
     let cfg = SolverConfig {
         bones: 3,
         tolerance: 0.002,
