@@ -494,6 +494,26 @@ const SWAP_LEVEL_START: f64 = 10.0;
 /// (smooth soft bodies) the plain descent gets the iterations.
 const SWAP_LEVEL_STEP: f64 = 3.162_277_660_168_379_5; // √10
 
+/// A bone swap whose outcome is not judged yet.
+#[derive(Clone, Copy)]
+struct PendingSwap {
+    /// The best Σ|v − v̂|² when the swap was made.
+    best_err: f64,
+    /// The descent's pace before it ([`descent_pace`]).
+    pace: f64,
+    /// `iterations_done` when it was made.
+    at: usize,
+}
+
+/// Relative E_RMS fall per iteration over the last `span` iterations of `history`.
+fn descent_pace(history: &[f64], span: usize) -> f64 {
+    let span = span.min(history.len().saturating_sub(1)).max(1);
+    match (history.last(), history.len().checked_sub(1 + span).map(|i| history[i])) {
+        (Some(&now), Some(then)) if then > 0.0 => (1.0 - (now / then).powf(1.0 / span as f64)).max(0.0),
+        _ => 0.0,
+    }
+}
+
 /// Runs up to `iterations` weight/transform alternations on `state`; keeps the best rig.
 /// Without `swaps` (starts being compared: pilots, halving) it stops at a stall: `patience`
 /// iterations improving by less than `tolerance`. With `swaps`, a stall (at a level that
@@ -523,10 +543,7 @@ fn alternate(
     // The stall level starts above --tolerance when swaps are on; each swap that does not
     // pay lowers it, and an unpaid stall below --tolerance ends the solve.
     let mut level = if swaps { cfg.tolerance * SWAP_LEVEL_START } else { cfg.tolerance };
-    // The best error, the descent's pace and the iteration count when the last swap was
-    // made, while its outcome is pending.
-    let mut pending_swap: Option<(f64, f64, usize)> = None;
-    let mut since_swap = 0;
+    let mut pending_swap: Option<PendingSwap> = None;
     let mut failed_from: Option<f64> = None;
     while done < iterations {
         if e_rms <= EXACT_E_RMS {
@@ -561,8 +578,7 @@ fn alternate(
         }
         let improvement = if e_rms > 0.0 { (e_rms - next) / e_rms } else { 0.0 };
         e_rms = next;
-        since_swap += 1;
-        let settling = pending_swap.is_some() && since_swap < SWAP_MIN_ITERATIONS;
+        let settling = pending_swap.is_some_and(|p| state.iterations_done - p.at < SWAP_MIN_ITERATIONS);
         if reseeded > 0 || improvement >= level || settling {
             stalls = 0;
             continue;
@@ -579,10 +595,13 @@ fn alternate(
         // back to --tolerance; one that gained less than the descent's pace before it (or
         // one that would repeat a failed swap from the same best rig) divides it.
         let (failed, useless) = match pending_swap.take() {
-            Some((before, pace, at)) => {
-                let since = (state.iterations_done - at) as i32;
+            Some(p) => {
+                let since = (state.iterations_done - p.at) as i32;
                 // Squared error: the E_RMS pace, squared, per iteration.
-                (state.err >= before * ((1.0 - pace) * (1.0 - pace)).powi(since), state.err >= before)
+                (
+                    state.err >= p.best_err * ((1.0 - p.pace) * (1.0 - p.pace)).powi(since),
+                    state.err >= p.best_err,
+                )
             }
             None => (failed_from == Some(state.err), false),
         };
@@ -599,15 +618,11 @@ fn alternate(
             stalls = 0;
             continue;
         }
-        // The pace of the descent over the stall, in E_RMS per iteration.
-        let h = &state.history;
-        let span = cfg.patience.min(h.len().saturating_sub(1)).max(1);
-        let pace = if h.len() > span && h[h.len() - 1 - span] > 0.0 {
-            (1.0 - (h[h.len() - 1] / h[h.len() - 1 - span]).powf(1.0 / span as f64)).max(0.0)
-        } else {
-            0.0
-        };
-        pending_swap = Some((state.err, pace, state.iterations_done));
+        pending_swap = Some(PendingSwap {
+            best_err: state.err,
+            pace: descent_pace(&state.history, cfg.patience),
+            at: state.iterations_done,
+        });
         influences.clone_from(&state.influences);
         world.clone_from(&state.world);
         let vertex_err = transforms::vertex_errors(seq, &influences, &world, k);
@@ -615,7 +630,6 @@ fn alternate(
             break;
         }
         state.reseeded += 1;
-        since_swap = 0;
         let err = transforms::update(seq, &influences, &mut world, k);
         e_rms = crate::metrics::e_rms_from_sum(err, n, t_count, diag);
         stalls = 0;
