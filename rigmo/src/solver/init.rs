@@ -221,20 +221,60 @@ impl PackedMotions {
         }
     }
 
-    /// The cluster-dependent part of cluster `c`'s trajectory error for rest point `p`.
-    #[inline]
-    fn rank_score(&self, c: usize, p: DVec3, traj: &[f64]) -> f64 {
-        let w = &self.packed[c * self.stride..(c + 1) * self.stride];
-        // Four partial sums (12·S is a multiple of 4) in a fixed order: vector lanes, and
-        // the same result for any thread count.
-        let mut acc = [0.0f64; 4];
-        for (a, x) in w.chunks_exact(4).zip(traj.chunks_exact(4)) {
-            for lane in 0..4 {
-                acc[lane] += a[lane] * x[lane];
+    /// Writes the cluster-dependent part of every cluster's trajectory error into
+    /// `scores` ([rows, Kc]) for the vertices `first..first+rows`, the dot products from one
+    /// matrix product of their packed trajectories ([rows, 12S], built in `traj`) with the
+    /// packed motions.
+    fn rank_scores(&self, seq: &Sequence, samples: &[usize], first: usize, rows: usize, traj: &mut Vec<f64>, scores: &mut Vec<f64>) {
+        let kc = self.u.len();
+        let width = self.stride;
+        traj.clear();
+        let mut one = Vec::with_capacity(width);
+        for i in first..first + rows {
+            Self::pack_trajectory(seq, samples, i, &mut one);
+            traj.extend_from_slice(&one);
+        }
+        scores.clear();
+        scores.resize(rows * kc, 0.0);
+        // SAFETY: `scores` is rows×kc (row-major), `traj` rows×width (row-major) and
+        // `packed` kc×width (row-major, read as its width×kc transpose); all are live and
+        // do not overlap.
+        unsafe {
+            gemm::gemm(
+                rows,
+                kc,
+                width,
+                scores.as_mut_ptr(),
+                1,
+                kc as isize,
+                false,
+                traj.as_ptr(),
+                1,
+                width as isize,
+                self.packed.as_ptr(),
+                width as isize,
+                1,
+                0.0,
+                1.0,
+                false,
+                false,
+                false,
+                gemm::Parallelism::None,
+            );
+        }
+        for (r, row) in scores.chunks_exact_mut(kc).enumerate() {
+            let p = seq.rest[first + r];
+            for (c, score) in row.iter_mut().enumerate() {
+                *score = 2.0 * p.dot(self.u[c]) + self.tau[c] - 2.0 * *score;
             }
         }
-        2.0 * p.dot(self.u[c]) + self.tau[c] - 2.0 * ((acc[0] + acc[1]) + (acc[2] + acc[3]))
     }
+}
+
+/// Vertices per ranking product: a function of the sample count only, so the result does
+/// not depend on the thread count.
+fn rank_block_rows(samples: usize) -> usize {
+    (131_072 / (12 * samples).max(1)).clamp(16, 256)
 }
 
 /// Moves each vertex to the cluster whose motion fits it best; a vertex only moves when
@@ -242,33 +282,36 @@ impl PackedMotions {
 /// many moved.
 fn reassign(seq: &Sequence, samples: &[usize], motions: &[Rigid], kc: usize, labels: &mut [u32]) -> usize {
     let packed = PackedMotions::new(motions, kc, samples.len());
+    let rows = rank_block_rows(samples.len());
     labels
-        .par_iter_mut()
+        .par_chunks_mut(rows)
         .enumerate()
         .map_init(
-            || Vec::with_capacity(12 * samples.len()),
-            |traj, (i, label)| {
-                let current = *label as usize;
-                PackedMotions::pack_trajectory(seq, samples, i, traj);
-                let p = seq.rest[i];
-                let mut best = (f64::INFINITY, current);
-                for c in 0..kc {
-                    let score = packed.rank_score(c, p, traj);
-                    if score < best.0 {
-                        best = (score, c);
+            || (Vec::new(), Vec::new()),
+            |(traj, scores), (block, labels)| {
+                let first = block * rows;
+                packed.rank_scores(seq, samples, first, labels.len(), traj, scores);
+                let mut moved = 0;
+                for (r, label) in labels.iter_mut().enumerate() {
+                    let i = first + r;
+                    let current = *label as usize;
+                    let mut best = (f64::INFINITY, current);
+                    for (c, &score) in scores[r * kc..(r + 1) * kc].iter().enumerate() {
+                        if score < best.0 {
+                            best = (score, c);
+                        }
+                    }
+                    if best.1 == current {
+                        continue;
+                    }
+                    let cur_err = trajectory_error(seq, samples, motions, kc, current, i);
+                    let e = trajectory_error(seq, samples, motions, kc, best.1, i);
+                    if e < cur_err * (1.0 - 1e-9) {
+                        *label = best.1 as u32;
+                        moved += 1;
                     }
                 }
-                if best.1 == current {
-                    return 0;
-                }
-                let cur_err = trajectory_error(seq, samples, motions, kc, current, i);
-                let e = trajectory_error(seq, samples, motions, kc, best.1, i);
-                if e < cur_err * (1.0 - 1e-9) {
-                    *label = best.1 as u32;
-                    1
-                } else {
-                    0
-                }
+                moved
             },
         )
         .sum()
@@ -345,11 +388,14 @@ mod tests {
             })
             .collect();
         let packed = PackedMotions::new(&motions, kc, samples.len());
-        let mut traj = Vec::new();
-        for i in [0, rest.len() / 3, rest.len() - 1] {
-            PackedMotions::pack_trajectory(&seq, &samples, i, &mut traj);
+        // A block that starts mid-mesh and is not a multiple of the kernel's tile.
+        let (first, rows) = (5, 37);
+        let (mut traj, mut scores) = (Vec::new(), Vec::new());
+        packed.rank_scores(&seq, &samples, first, rows, &mut traj, &mut scores);
+        for r in 0..rows {
+            let i = first + r;
             let offsets: Vec<f64> = (0..kc)
-                .map(|c| trajectory_error(&seq, &samples, &motions, kc, c, i) - packed.rank_score(c, rest[i], &traj))
+                .map(|c| trajectory_error(&seq, &samples, &motions, kc, c, i) - scores[r * kc + c])
                 .collect();
             let scale = (0..kc)
                 .map(|c| trajectory_error(&seq, &samples, &motions, kc, c, i))

@@ -4,17 +4,28 @@
 /// Largest candidate set the fixed-size buffers hold.
 pub const MAX_CANDIDATES: usize = 31;
 
+/// Where the active-set method starts.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Start {
+    /// At the best single bone.
+    Vertex,
+    /// At the feasible point already in `w` (non-negative, summing to one): the previous
+    /// step's weights, which are usually near the answer, so fewer candidates enter and leave.
+    Given,
+}
+
 /// Solves in place. `g`: [m, m] row-major (symmetric positive semi-definite), `h`: [m].
-/// `w` receives the solution. `scratch` must hold at least `(m+1)²+ (m+1)` values and is
-/// reused so the per-vertex solve allocates nothing.
-pub fn simplex_qp(g: &[f64], h: &[f64], m: usize, w: &mut [f64], scratch: &mut Vec<f64>) {
+/// `w` receives the solution; with [`Start::Given`] it also holds the start.
+///
+/// G is positive definite in practice, so the minimiser is unique and the start changes
+/// only how many active-set iterations reach it.
+pub fn simplex_qp(g: &[f64], h: &[f64], m: usize, w: &mut [f64], start: Start) {
     assert!(m <= MAX_CANDIDATES, "at most {MAX_CANDIDATES} candidates");
     debug_assert!(m > 0 && g.len() >= m * m && h.len() >= m && w.len() >= m);
     let trace: f64 = (0..m).map(|i| g[i * m + i]).sum::<f64>().max(0.0);
     let delta = 1e-12 * trace / m as f64 + 1e-300;
     let tol = 1e-13 * trace / m as f64;
-    let mut free = [false; 32];
-    // Start at the best single bone: f(e_k) = ½ G_kk − h_k.
+    // The best single bone: f(e_k) = ½ G_kk − h_k.
     let mut best = 0;
     let mut best_f = f64::INFINITY;
     for k in 0..m {
@@ -24,39 +35,43 @@ pub fn simplex_qp(g: &[f64], h: &[f64], m: usize, w: &mut [f64], scratch: &mut V
             best = k;
         }
     }
-    w[..m].fill(0.0);
-    w[best] = 1.0;
-    free[best] = true;
-    let mut z = [0.0f64; 32];
-    for _ in 0..(4 * m + 8) {
-        let mut idx_buf = [0usize; 32];
-        let mut f = 0;
+    let given_is_feasible = start == Start::Given && {
+        let sum: f64 = w[..m].iter().sum();
+        w[..m].iter().all(|v| *v >= 0.0) && (sum - 1.0).abs() < 1e-9
+    };
+    let mut factor = FreeSet::new(g, m, delta);
+    if given_is_feasible {
         for k in 0..m {
-            if free[k] {
-                idx_buf[f] = k;
-                f += 1;
+            if w[k] > 0.0 {
+                factor.insert(k);
             }
         }
-        let idx = &idx_buf[..f];
-        if !solve_equality(g, h, m, idx, delta, &mut z, scratch) {
+    } else {
+        w[..m].fill(0.0);
+        w[best] = 1.0;
+        factor.insert(best);
+    }
+    let mut z = [0.0f64; 32];
+    for _ in 0..(4 * m + 8) {
+        let f = factor.len;
+        if !factor.solve(h, &mut z) {
             break;
         }
         let all_positive = (0..f).all(|a| z[a] > 0.0);
         if all_positive {
-            for (a, &k) in idx.iter().enumerate() {
-                w[k] = z[a];
+            for a in 0..f {
+                w[factor.members[a]] = z[a];
             }
             let mu = z[f];
-            // Multipliers of the bound constraints of the fixed variables.
+            // Multipliers of the bound constraints of the fixed variables; w is zero
+            // outside the free set, so (G w)_j sums over it alone.
             let mut worst = (0.0, usize::MAX);
             for j in 0..m {
-                if free[j] {
+                if factor.contains[j] {
                     continue;
                 }
-                let mut gw = 0.0;
-                for (k, wk) in w.iter().enumerate().take(m) {
-                    gw += g[j * m + k] * wk;
-                }
+                let row = &g[j * m..(j + 1) * m];
+                let gw: f64 = factor.members[..f].iter().map(|&k| row[k] * w[k]).sum();
                 let lambda = gw - h[j] + mu;
                 if lambda < worst.0 - tol {
                     worst = (lambda, j);
@@ -65,11 +80,12 @@ pub fn simplex_qp(g: &[f64], h: &[f64], m: usize, w: &mut [f64], scratch: &mut V
             if worst.1 == usize::MAX {
                 return;
             }
-            free[worst.1] = true;
+            factor.insert(worst.1);
         } else {
             // Move from w towards z until the first free weight reaches zero, and fix it.
             let mut alpha = 1.0;
-            for (a, &k) in idx.iter().enumerate() {
+            for a in 0..f {
+                let k = factor.members[a];
                 if z[a] <= 0.0 {
                     let step = w[k] / (w[k] - z[a]);
                     if step < alpha {
@@ -77,17 +93,23 @@ pub fn simplex_qp(g: &[f64], h: &[f64], m: usize, w: &mut [f64], scratch: &mut V
                     }
                 }
             }
-            for (a, &k) in idx.iter().enumerate() {
+            let mut leaving = [0usize; 32];
+            let mut left = 0;
+            for a in 0..f {
+                let k = factor.members[a];
                 w[k] += alpha * (z[a] - w[k]);
                 if w[k] <= 1e-15 {
                     w[k] = 0.0;
-                    free[k] = false;
+                    leaving[left] = k;
+                    left += 1;
                 }
             }
-            if !free.iter().take(m).any(|f| *f) {
+            if left == f {
+                w[..m].fill(0.0);
                 w[best] = 1.0;
                 return;
             }
+            factor.remove(&leaving[..left]);
         }
     }
     // Iteration cap reached (only on degenerate input): keep w feasible.
@@ -102,14 +124,141 @@ pub fn simplex_qp(g: &[f64], h: &[f64], m: usize, w: &mut [f64], scratch: &mut V
     }
 }
 
+/// The free set in order of entry, with the Cholesky factor of `G_FF + δI` kept up to date
+/// as candidates enter (one row, O(f²)) and rebuilt when some leave. A candidate whose
+/// column is nearly a combination of the others' leaves no usable factor; until the set
+/// changes again the bordered KKT system is then solved directly.
+struct FreeSet<'a> {
+    g: &'a [f64],
+    m: usize,
+    delta: f64,
+    members: [usize; 32],
+    contains: [bool; 32],
+    len: usize,
+    /// [32, 32] row-major, lower triangle: L with L Lᵀ = G_FF + δI, rows in `members` order.
+    l: [f64; 32 * 32],
+    factored: bool,
+}
+
+impl<'a> FreeSet<'a> {
+    fn new(g: &'a [f64], m: usize, delta: f64) -> Self {
+        FreeSet {
+            g,
+            m,
+            delta,
+            members: [0; 32],
+            contains: [false; 32],
+            len: 0,
+            l: [0.0; 32 * 32],
+            factored: true,
+        }
+    }
+
+    fn insert(&mut self, k: usize) {
+        let r = self.len;
+        self.members[r] = k;
+        self.contains[k] = true;
+        self.len += 1;
+        if self.factored {
+            self.factored = self.factor_row(r);
+        }
+    }
+
+    fn remove(&mut self, leaving: &[usize]) {
+        let mut kept = 0;
+        for a in 0..self.len {
+            let k = self.members[a];
+            if leaving.contains(&k) {
+                self.contains[k] = false;
+            } else {
+                self.members[kept] = k;
+                kept += 1;
+            }
+        }
+        self.len = kept;
+        self.factored = (0..kept).all(|r| self.factor_row(r));
+    }
+
+    /// Row `r` of L from rows 0..r. False when its pivot is too small to trust.
+    fn factor_row(&mut self, r: usize) -> bool {
+        let (m, kr) = (self.m, self.members[r]);
+        let mut sq = 0.0;
+        for c in 0..r {
+            let kc = self.members[c];
+            let mut v = self.g[kr * m + kc];
+            for q in 0..c {
+                v -= self.l[r * 32 + q] * self.l[c * 32 + q];
+            }
+            v /= self.l[c * 32 + c];
+            self.l[r * 32 + c] = v;
+            sq += v * v;
+        }
+        let diag = self.g[kr * m + kr] + self.delta;
+        let pivot = diag - sq;
+        // Below this the pivot is mostly rounding error of the sum it came from.
+        if !(pivot > 1e-10 * diag) {
+            return false;
+        }
+        self.l[r * 32 + r] = pivot.sqrt();
+        true
+    }
+
+    /// The KKT system on the free set, `[G_FF + δI, 1; 1ᵀ, 0] [z; μ] = [h_F; 1]`: z into
+    /// `out[..f]`, μ into `out[f]`. With the factor, z = a − μ b for a = (G+δI)⁻¹ h_F and
+    /// b = (G+δI)⁻¹ 1, and μ makes Σ z = 1.
+    fn solve(&self, h: &[f64], out: &mut [f64; 32]) -> bool {
+        let f = self.len;
+        if !self.factored {
+            return solve_equality(self.g, h, self.m, &self.members[..f], self.delta, out);
+        }
+        let mut a = [0.0f64; 32];
+        let mut b = [0.0f64; 32];
+        for r in 0..f {
+            let (mut sa, mut sb) = (h[self.members[r]], 1.0);
+            for c in 0..r {
+                let l = self.l[r * 32 + c];
+                sa -= l * a[c];
+                sb -= l * b[c];
+            }
+            let d = self.l[r * 32 + r];
+            a[r] = sa / d;
+            b[r] = sb / d;
+        }
+        for r in (0..f).rev() {
+            let (mut sa, mut sb) = (a[r], b[r]);
+            for c in (r + 1)..f {
+                let l = self.l[c * 32 + r];
+                sa -= l * a[c];
+                sb -= l * b[c];
+            }
+            let d = self.l[r * 32 + r];
+            a[r] = sa / d;
+            b[r] = sb / d;
+        }
+        let sum_a: f64 = a[..f].iter().sum();
+        let sum_b: f64 = b[..f].iter().sum();
+        if !(sum_b > 0.0) {
+            return solve_equality(self.g, h, self.m, &self.members[..f], self.delta, out);
+        }
+        let mu = (sum_a - 1.0) / sum_b;
+        for r in 0..f {
+            out[r] = a[r] - mu * b[r];
+            if !out[r].is_finite() {
+                return false;
+            }
+        }
+        out[f] = mu;
+        true
+    }
+}
+
 /// KKT system on the free set: `[G_FF + δI, 1; 1ᵀ, 0] [z; μ] = [h_F; 1]`, by Gaussian
 /// elimination with partial pivoting. Writes z into `out[..f]` and μ into `out[f]`.
-fn solve_equality(g: &[f64], h: &[f64], m: usize, idx: &[usize], delta: f64, out: &mut [f64; 32], scratch: &mut Vec<f64>) -> bool {
+fn solve_equality(g: &[f64], h: &[f64], m: usize, idx: &[usize], delta: f64, out: &mut [f64; 32]) -> bool {
     let f = idx.len();
     let n = f + 1;
-    scratch.clear();
-    scratch.resize(n * (n + 1), 0.0);
-    let a = scratch.as_mut_slice();
+    let mut buffer = [0.0f64; 33 * 34];
+    let a = &mut buffer[..n * (n + 1)];
     let cols = n + 1;
     for (r, &kr) in idx.iter().enumerate() {
         for (c, &kc) in idx.iter().enumerate() {
@@ -181,7 +330,7 @@ mod tests {
         let g = [1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0];
         let h = [0.3, 0.7, 0.0];
         let mut w = [0.0; 3];
-        simplex_qp(&g, &h, 3, &mut w, &mut Vec::new());
+        simplex_qp(&g, &h, 3, &mut w, Start::Vertex);
         assert!((w[0] - 0.3).abs() < 1e-9 && (w[1] - 0.7).abs() < 1e-9 && w[2].abs() < 1e-9, "{w:?}");
     }
 
@@ -190,7 +339,7 @@ mod tests {
         let g = [2.0, 0.5, 0.1, 0.5, 1.0, 0.3, 0.1, 0.3, 3.0];
         let h = [-1.0, 2.0, 0.5];
         let mut w = [0.0; 3];
-        simplex_qp(&g, &h, 3, &mut w, &mut Vec::new());
+        simplex_qp(&g, &h, 3, &mut w, Start::Vertex);
         assert!(w.iter().all(|v| *v >= 0.0));
         assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-12);
         let fw = objective(&g, &h, &w);
@@ -203,13 +352,132 @@ mod tests {
         }
     }
 
+    /// G = AᵀA for m columns of a random [rows, m] matrix, h = Aᵀv: a vertex's normal
+    /// equations, as the weight step builds them.
+    fn random_problem(m: usize, seed: u64) -> (Vec<f64>, Vec<f64>) {
+        let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+        let mut next = move || {
+            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
+            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
+        };
+        let rows = 3 * m;
+        let a: Vec<f64> = (0..rows * m).map(|_| next()).collect();
+        let v: Vec<f64> = (0..rows).map(|_| next()).collect();
+        let mut g = vec![0.0; m * m];
+        let mut h = vec![0.0; m];
+        for r in 0..rows {
+            for i in 0..m {
+                h[i] += a[r * m + i] * v[r];
+                for j in 0..m {
+                    g[i * m + j] += a[r * m + i] * a[r * m + j];
+                }
+            }
+        }
+        (g, h)
+    }
+
+    #[test]
+    fn a_given_start_reaches_the_same_minimiser() {
+        for seed in 0..50 {
+            let m = 4 + (seed as usize % 10);
+            let (g, h) = random_problem(m, seed);
+            let mut cold = vec![0.0; m];
+            simplex_qp(&g, &h, m, &mut cold, Start::Vertex);
+            // Starts: one bone, an even spread, and a point on an edge.
+            for start in 0..3 {
+                let mut warm = vec![0.0; m];
+                match start {
+                    0 => warm[m - 1] = 1.0,
+                    1 => warm.fill(1.0 / m as f64),
+                    _ => {
+                        warm[0] = 0.25;
+                        warm[m / 2] = 0.75;
+                    }
+                }
+                simplex_qp(&g, &h, m, &mut warm, Start::Given);
+                let (fc, fw) = (objective(&g, &h, &cold), objective(&g, &h, &warm));
+                assert!(
+                    (fc - fw).abs() <= 1e-12 * (1.0 + fc.abs()),
+                    "seed {seed} start {start}: {fc} vs {fw}"
+                );
+                for (a, b) in cold.iter().zip(&warm) {
+                    assert!((a - b).abs() < 1e-8, "seed {seed} start {start}: {cold:?} vs {warm:?}");
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn an_infeasible_given_start_falls_back_to_the_best_bone() {
+        let (g, h) = random_problem(6, 7);
+        let mut cold = vec![0.0; 6];
+        simplex_qp(&g, &h, 6, &mut cold, Start::Vertex);
+        let mut bad = vec![0.5; 6];
+        simplex_qp(&g, &h, 6, &mut bad, Start::Given);
+        assert!((objective(&g, &h, &cold) - objective(&g, &h, &bad)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn the_factored_solve_agrees_with_elimination() {
+        for seed in 0..20 {
+            let m = 8;
+            let (g, h) = random_problem(m, 100 + seed);
+            let trace: f64 = (0..m).map(|i| g[i * m + i]).sum();
+            let delta = 1e-12 * trace / m as f64;
+            let mut set = FreeSet::new(&g, m, delta);
+            for k in [3, 0, 6, 1, 7] {
+                set.insert(k);
+            }
+            set.remove(&[0]);
+            assert!(set.factored);
+            let (mut z_factor, mut z_elim) = ([0.0; 32], [0.0; 32]);
+            assert!(set.solve(&h, &mut z_factor));
+            assert!(solve_equality(&g, &h, m, &set.members[..set.len], delta, &mut z_elim));
+            for a in 0..=set.len {
+                assert!(
+                    (z_factor[a] - z_elim[a]).abs() < 1e-8 * (1.0 + z_elim[a].abs()),
+                    "seed {seed}: {z_factor:?} vs {z_elim:?}"
+                );
+            }
+        }
+    }
+
+    #[test]
+    fn a_candidate_that_is_a_blend_of_two_others_is_handled() {
+        // Column 2 is the midpoint of columns 0 and 1, so G is singular and the factor
+        // cannot take all three; the target is beyond the midpoint towards column 1.
+        let cols = [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.5, 0.5, 0.0]];
+        let v = [0.2, 0.9, 0.3];
+        let mut g = [0.0; 9];
+        let mut h = [0.0; 3];
+        for i in 0..3 {
+            h[i] = (0..3).map(|r| cols[i][r] * v[r]).sum();
+            for j in 0..3 {
+                g[i * 3 + j] = (0..3).map(|r| cols[i][r] * cols[j][r]).sum();
+            }
+        }
+        for start in [Start::Vertex, Start::Given] {
+            let mut w = [0.3, 0.3, 0.4];
+            simplex_qp(&g, &h, 3, &mut w, start);
+            assert!(w.iter().all(|x| *x >= 0.0) && (w.iter().sum::<f64>() - 1.0).abs() < 1e-12, "{w:?}");
+            let fw = objective(&g, &h, &w);
+            for a in 0..=50 {
+                for b in 0..=(50 - a) {
+                    let c = 50 - a - b;
+                    let u = [a as f64 / 50.0, b as f64 / 50.0, c as f64 / 50.0];
+                    assert!(fw <= objective(&g, &h, &u) + 1e-12, "{start:?}: {w:?}");
+                }
+            }
+        }
+    }
+
     #[test]
     fn singular_gram_is_handled() {
         // Two identical candidate columns.
         let g = [1.0, 1.0, 1.0, 1.0];
         let h = [1.0, 1.0];
         let mut w = [0.0; 2];
-        simplex_qp(&g, &h, 2, &mut w, &mut Vec::new());
+        simplex_qp(&g, &h, 2, &mut w, Start::Vertex);
         assert!((w[0] + w[1] - 1.0).abs() < 1e-12 && w.iter().all(|v| *v >= 0.0));
     }
 }

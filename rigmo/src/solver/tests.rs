@@ -350,7 +350,6 @@ fn successive_halving_keeps_the_better_start_whatever_its_place() {
         ..Default::default()
     };
     let diag = seq.diagonal();
-    let samples = sample_frames(seq.frame_count, cfg.sample_frames);
     let segments: Vec<u32> = rest.iter().map(|p| (p.x as u32).min(2)).collect();
     let one_part = vec![0u32; rest.len()];
     let piloted = |labels: &[u32]| {

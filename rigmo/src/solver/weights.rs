@@ -2,7 +2,7 @@
 //! best reproduces its trajectory over all frames (non-negative, summing to one, at most
 //! `max_influences` non-zero). Vertices are independent, so they run in parallel.
 
-use super::qp::simplex_qp;
+use super::qp::{simplex_qp, Start};
 use super::{Sequence, SolverConfig};
 use crate::math::Rigid;
 use crate::skinning::{canonical_influences, Influences, MAX_INFLUENCES};
@@ -15,7 +15,6 @@ struct Scratch {
     gram: Vec<f64>,
     rhs: Vec<f64>,
     w: Vec<f64>,
-    qp: Vec<f64>,
     sub_gram: Vec<f64>,
     sub_rhs: Vec<f64>,
 }
@@ -135,7 +134,6 @@ pub fn update(seq: &Sequence, world: &[Rigid], k: usize, cfg: &SolverConfig, inf
                     gram: Vec::new(),
                     rhs: Vec::new(),
                     w: Vec::new(),
-                    qp: Vec::new(),
                     sub_gram: Vec::new(),
                     sub_rhs: Vec::new(),
                 };
@@ -258,9 +256,16 @@ fn solve_vertex(
     }
     s.rhs.clear();
     s.rhs.extend(s.cands.iter().map(|&b| h(b as usize)));
+    // Start from the current weights: the step moves them little, so the active-set
+    // method reaches the (unique) minimiser in fewer iterations than from one bone.
     s.w.clear();
     s.w.resize(m, 0.0);
-    simplex_qp(&s.gram, &s.rhs, m, &mut s.w, &mut s.qp);
+    for (b, weight) in inf.iter() {
+        if let Ok(slot) = s.cands.binary_search(&b) {
+            s.w[slot] += weight;
+        }
+    }
+    simplex_qp(&s.gram, &s.rhs, m, &mut s.w, Start::Given);
 
     // More than `keep` non-zero weights: keep the largest and solve again on those.
     let nonzero = s.w.iter().filter(|w| **w > 0.0).count();
@@ -285,7 +290,7 @@ fn solve_vertex(
             }
         }
         let mut sub_w = [0.0f64; MAX_INFLUENCES];
-        simplex_qp(&s.sub_gram, &s.sub_rhs, keep, &mut sub_w[..keep], &mut s.qp);
+        simplex_qp(&s.sub_gram, &s.sub_rhs, keep, &mut sub_w[..keep], Start::Vertex);
         for (slot, &a) in order.iter().enumerate() {
             chosen[slot] = a;
             chosen_w[slot] = sub_w[slot];
