@@ -102,51 +102,191 @@ impl SupportMoments {
     }
 }
 
+/// [4, 3]: row a < 3 holds Σ w p_a (·)ᵀ, row 3 holds Σ w (·)ᵀ.
+type Moment43 = [[f64; 3]; 4];
+
+/// For every pair of bones that share a vertex (each bone with itself included), the
+/// frame-independent sums `C_kj = Σ_i w_ik w_ij [p_i; 1][p_i; 1]ᵀ` ([4, 4]), stored by
+/// row k. With them, what bone k's Procrustes needs of the
+/// reconstruction, `Σ_i w_ik [p_i; 1] v̂_iᵀ`, is `Σ_j C_kj [R_j t_j]ᵀ`, and moving bone j
+/// changes it by `C_kj [ΔR_j Δt_j]ᵀ`: the sweep over bones costs a few 4×4 products per
+/// neighbouring pair instead of two passes over each bone's vertices.
+struct OverlapMoments {
+    /// [K + 1]: row k is `start[k]..start[k + 1]`.
+    start: Vec<usize>,
+    bone: Vec<u32>,
+    c: Vec<[[f64; 4]; 4]>,
+}
+
+impl OverlapMoments {
+    /// Row k from bone k's support (vertices in index order, so each sum runs in a fixed
+    /// order), the bones of a row in the order the support first meets them.
+    fn new(rest: &[DVec3], influences: &[Influences], support: &[Vec<(u32, f64)>]) -> Self {
+        let rows: Vec<(Vec<u32>, Vec<[[f64; 4]; 4]>)> = support
+            .par_iter()
+            .map(|sup| {
+                let mut bones: Vec<u32> = Vec::new();
+                let mut sums: Vec<[[f64; 4]; 4]> = Vec::new();
+                for &(i, w_k) in sup {
+                    let p = rest[i as usize];
+                    let q = [p.x, p.y, p.z, 1.0];
+                    for (j, w_j) in influences[i as usize].iter() {
+                        let slot = match bones.iter().position(|&b| b == j) {
+                            Some(slot) => slot,
+                            None => {
+                                bones.push(j);
+                                sums.push([[0.0; 4]; 4]);
+                                bones.len() - 1
+                            }
+                        };
+                        let w = w_k * w_j;
+                        for (x, qx) in sums[slot].iter_mut().zip(q) {
+                            for (y, qy) in x.iter_mut().zip(q) {
+                                *y += w * qx * qy;
+                            }
+                        }
+                    }
+                }
+                (bones, sums)
+            })
+            .collect();
+        let mut out = OverlapMoments {
+            start: Vec::with_capacity(support.len() + 1),
+            bone: Vec::new(),
+            c: Vec::new(),
+        };
+        out.start.push(0);
+        for (bones, sums) in rows {
+            out.bone.extend(bones);
+            out.c.extend(sums);
+            out.start.push(out.bone.len());
+        }
+        out
+    }
+
+    /// `Σ_{a,c} [R t]ᵀ[a][c] · x[a][c]`.
+    #[inline]
+    fn inner(m: &Rigid, x: &Moment43) -> f64 {
+        let mut sum = 0.0;
+        for c in 0..3 {
+            sum += m.rot.col(0)[c] * x[0][c] + m.rot.col(1)[c] * x[1][c] + m.rot.col(2)[c] * x[2][c] + m.trans[c] * x[3][c];
+        }
+        sum
+    }
+
+    /// Adds `C · [R t]ᵀ` to `acc`.
+    #[inline]
+    fn add_product(acc: &mut Moment43, c: &[[f64; 4]; 4], m: &Rigid) {
+        for (row, c_row) in acc.iter_mut().zip(c) {
+            for (col, v) in row.iter_mut().enumerate() {
+                // [R t]ᵀ[q][col] = R[col][q] for q < 3, t[col] for q = 3.
+                *v += c_row[0] * m.rot.col(0)[col] + c_row[1] * m.rot.col(1)[col] + c_row[2] * m.rot.col(2)[col] + c_row[3] * m.trans[col];
+            }
+        }
+    }
+}
+
 /// One sweep over bones in every frame; returns Σ_{t,i} |v − v̂|² after the update.
+///
+/// Per frame, one pass over the vertices gathers each bone's data sums
+/// `D_k = Σ_i w_ik [p_i; 1] v_iᵀ`; the reconstruction's part comes from [`OverlapMoments`]
+/// and is kept up to date as the bones move in turn (block coordinate descent, the same
+/// order in every frame); the frame's error comes from the same sums.
 pub fn update(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize) -> f64 {
     let support = supports(influences, k);
     let moments: Vec<SupportMoments> = support.iter().map(|sup| SupportMoments::new(seq.rest, sup)).collect();
+    let pairs = OverlapMoments::new(seq.rest, influences, &support);
     let errors: Vec<f64> = world
         .par_chunks_mut(k)
         .enumerate()
         .map_init(
-            || vec![DVec3::ZERO; seq.vertices],
-            |recon, (t, frame)| {
-                reconstruct_frame(seq, influences, frame, recon);
-                for (b, sup) in support.iter().enumerate() {
-                    if sup.is_empty() {
+            || (vec![[[0.0; 3]; 4]; k], vec![[[0.0; 3]; 4]; k]),
+            |(data, model): &mut (Vec<Moment43>, Vec<Moment43>), (t, frame)| {
+                data.iter_mut().for_each(|d| *d = [[0.0; 3]; 4]);
+                let mut data_sq = 0.0;
+                for (i, inf) in influences.iter().enumerate() {
+                    let v = seq.pos(t, i);
+                    data_sq += v.length_squared();
+                    let p = seq.rest[i];
+                    let q = [p.x, p.y, p.z, 1.0];
+                    for (b, w) in inf.iter() {
+                        let d = &mut data[b as usize];
+                        for (row, qa) in d.iter_mut().zip(q) {
+                            let s = w * qa;
+                            row[0] += s * v.x;
+                            row[1] += s * v.y;
+                            row[2] += s * v.z;
+                        }
+                    }
+                }
+                for (b, acc) in model.iter_mut().enumerate() {
+                    *acc = [[0.0; 3]; 4];
+                    for e in pairs.start[b]..pairs.start[b + 1] {
+                        OverlapMoments::add_product(acc, &pairs.c[e], &frame[pairs.bone[e] as usize]);
+                    }
+                }
+                for b in 0..k {
+                    if support[b].is_empty() {
                         continue;
                     }
                     let old = frame[b];
-                    let mut wr = DVec3::ZERO;
+                    let (d, m) = (&data[b], &model[b]);
+                    let wr = DVec3::new(d[3][0] - m[3][0], d[3][1] - m[3][1], d[3][2] - m[3][2]);
                     let mut wprt = [[0.0; 3]; 3];
-                    for &(i, w) in sup {
-                        let i = i as usize;
-                        let r = w * (seq.pos(t, i) - recon[i]);
-                        let p = seq.rest[i];
-                        wr += r;
-                        for (row, pa) in wprt.iter_mut().zip([p.x, p.y, p.z]) {
-                            row[0] += pa * r.x;
-                            row[1] += pa * r.y;
-                            row[2] += pa * r.z;
+                    for (a, row) in wprt.iter_mut().enumerate() {
+                        for (c, v) in row.iter_mut().enumerate() {
+                            *v = d[a][c] - m[a][c];
                         }
                     }
                     let Some(new) = moments[b].sums(&old, wr, &wprt).solve(&old.rot) else {
                         continue;
                     };
-                    let d_rot = new.rot - old.rot;
-                    let d_trans = new.trans - old.trans;
-                    for &(i, w) in sup {
-                        let i = i as usize;
-                        recon[i] += w * (d_rot * seq.rest[i] + d_trans);
+                    let delta = Rigid {
+                        rot: new.rot - old.rot,
+                        trans: new.trans - old.trans,
+                    };
+                    // C is symmetric, so bone b's row also lists every bone whose sums it changes.
+                    for e in pairs.start[b]..pairs.start[b + 1] {
+                        let j = pairs.bone[e] as usize;
+                        OverlapMoments::add_product(&mut model[j], &pairs.c[e], &delta);
                     }
                     frame[b] = new;
                 }
-                frame_residual(seq, t, recon)
+                // Σ|v − v̂|² = Σ|v|² − 2 Σ_k ⟨[R_k t_k], D_k⟩ + Σ_k ⟨[R_k t_k], S_k⟩, with S_k the
+                // model sums, now those of the moved bones. Where the fit is nearly exact
+                // the difference would be rounding, so the vertices are summed instead.
+                let mut cross = 0.0;
+                let mut model_sq = 0.0;
+                for (b, m) in frame.iter().enumerate() {
+                    cross += OverlapMoments::inner(m, &data[b]);
+                    model_sq += OverlapMoments::inner(m, &model[b]);
+                }
+                let by_moments = data_sq - 2.0 * cross + model_sq;
+                if by_moments > 1e-9 * data_sq {
+                    by_moments
+                } else {
+                    frame_error(seq, influences, frame, t)
+                }
             },
         )
         .collect();
     errors.iter().sum()
+}
+
+/// Σ_i |v_ti − v̂_ti|² of one frame under its bone motions.
+fn frame_error(seq: &Sequence, influences: &[Influences], frame: &[Rigid], t: usize) -> f64 {
+    influences
+        .iter()
+        .enumerate()
+        .map(|(i, inf)| {
+            let p = seq.rest[i];
+            let mut acc = DVec3::ZERO;
+            for (b, w) in inf.iter() {
+                acc += w * frame[b as usize].apply(p);
+            }
+            (seq.pos(t, i) - acc).length_squared()
+        })
+        .sum()
 }
 
 /// Σ_t |v_ti − v̂_ti|² per vertex: [N].
@@ -188,6 +328,97 @@ pub fn total_error(seq: &Sequence, influences: &[Influences], world: &[Rigid], k
 mod tests {
     use super::*;
     use glam::DQuat;
+
+    /// The sweep written directly: the reconstruction per vertex, each bone's residual sums
+    /// over its support, and the reconstruction moved after each bone.
+    fn sweep_by_vertices(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize) -> f64 {
+        let support = supports(influences, k);
+        let moments: Vec<SupportMoments> = support.iter().map(|sup| SupportMoments::new(seq.rest, sup)).collect();
+        let mut total = 0.0;
+        for (t, frame) in world.chunks_mut(k).enumerate() {
+            let mut recon = vec![DVec3::ZERO; seq.vertices];
+            reconstruct_frame(seq, influences, frame, &mut recon);
+            for (b, sup) in support.iter().enumerate() {
+                if sup.is_empty() {
+                    continue;
+                }
+                let old = frame[b];
+                let (mut wr, mut wprt) = (DVec3::ZERO, [[0.0; 3]; 3]);
+                for &(i, w) in sup {
+                    let r = w * (seq.pos(t, i as usize) - recon[i as usize]);
+                    let p = seq.rest[i as usize];
+                    wr += r;
+                    for (row, pa) in wprt.iter_mut().zip([p.x, p.y, p.z]) {
+                        row[0] += pa * r.x;
+                        row[1] += pa * r.y;
+                        row[2] += pa * r.z;
+                    }
+                }
+                let Some(new) = moments[b].sums(&old, wr, &wprt).solve(&old.rot) else {
+                    continue;
+                };
+                for &(i, w) in sup {
+                    let p = seq.rest[i as usize];
+                    recon[i as usize] += w * (new.apply(p) - old.apply(p));
+                }
+                frame[b] = new;
+            }
+            total += frame_residual(seq, t, &recon);
+        }
+        total
+    }
+
+    #[test]
+    fn the_pair_moment_sweep_is_the_sweep_over_vertices() {
+        let (rest, frames) = crate::solver::synthetic::bending_cylinder(4, 9);
+        let seq = Sequence::new(&rest, &frames).unwrap();
+        let k = 5;
+        // Up to three overlapping bones per vertex, by position along the cylinder, and one
+        // bone (4) that no vertex uses.
+        let influences: Vec<Influences> = rest
+            .iter()
+            .map(|p| {
+                let x = (p.x.max(0.0) * 0.99).min(3.99);
+                let b = x as u32;
+                let f = x - b as f64;
+                let mut inf = Influences::default();
+                inf.bones[0] = b;
+                inf.weights[0] = 0.6 + 0.2 * f;
+                inf.bones[1] = (b + 1) % 4;
+                inf.weights[1] = 0.3 - 0.2 * f;
+                inf.bones[2] = (b + 3) % 4;
+                inf.weights[2] = 0.1;
+                inf
+            })
+            .collect();
+        let start = arbitrary_motions(&seq, k);
+        let (mut by_moments, mut by_vertices) = (start.clone(), start);
+        let e_moments = update(&seq, &influences, &mut by_moments, k);
+        let e_vertices = sweep_by_vertices(&seq, &influences, &mut by_vertices, k);
+        assert!(
+            (e_moments - e_vertices).abs() < 1e-9 * (1.0 + e_vertices),
+            "{e_moments} vs {e_vertices}"
+        );
+        for (a, b) in by_moments.iter().zip(&by_vertices) {
+            assert!((a.rot - b.rot).abs().to_cols_array().iter().all(|d| *d < 1e-9), "{a:?} vs {b:?}");
+            assert!((a.trans - b.trans).length() < 1e-9, "{a:?} vs {b:?}");
+        }
+        // The sweep did something: the error fell below the start's.
+        assert!(e_vertices < total_error(&seq, &influences, &arbitrary_motions(&seq, k), k));
+    }
+
+    /// [T, K] motions away from identity, different per frame and bone.
+    fn arbitrary_motions(seq: &Sequence, k: usize) -> Vec<Rigid> {
+        (0..seq.frame_count * k)
+            .map(|j| {
+                let a = 0.05 * j as f64;
+                Rigid::from_quat_trans(
+                    DQuat::from_rotation_y(a) * DQuat::from_rotation_x(0.3 * a),
+                    DVec3::new(0.1 * a, a.sin(), 0.0),
+                )
+            })
+            .collect()
+    }
 
     #[test]
     fn support_moments_give_the_per_pair_procrustes_sums() {
