@@ -227,8 +227,14 @@ fn solve_vertex(
     for b in 0..k {
         s.candidate_err.push((moments.gram(b, b, p) - 2.0 * h(b), b as u32));
     }
-    s.candidate_err
-        .sort_by(|a, b| a.0.partial_cmp(&b.0).unwrap_or(std::cmp::Ordering::Equal).then(a.1.cmp(&b.1)));
+    // Only the best `extra` are needed, so select them before sorting (the order is total:
+    // error, then bone).
+    let order = |a: &(f64, u32), b: &(f64, u32)| a.0.partial_cmp(&b.0).unwrap_or(std::cmp::Ordering::Equal).then(a.1.cmp(&b.1));
+    if extra > 0 && extra < s.candidate_err.len() {
+        s.candidate_err.select_nth_unstable_by(extra - 1, order);
+        s.candidate_err.truncate(extra);
+    }
+    s.candidate_err.sort_by(order);
     s.cands.clear();
     for (b, _) in inf.iter() {
         if !s.cands.contains(&b) {
