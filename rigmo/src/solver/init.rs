@@ -234,34 +234,7 @@ impl PackedMotions {
             Self::pack_trajectory(seq, samples, i, &mut one);
             traj.extend_from_slice(&one);
         }
-        scores.clear();
-        scores.resize(rows * kc, 0.0);
-        // SAFETY: `scores` is rows×kc (row-major), `traj` rows×width (row-major) and
-        // `packed` kc×width (row-major, read as its width×kc transpose); all are live and
-        // do not overlap.
-        unsafe {
-            gemm::gemm(
-                rows,
-                kc,
-                width,
-                scores.as_mut_ptr(),
-                1,
-                kc as isize,
-                false,
-                traj.as_ptr(),
-                1,
-                width as isize,
-                self.packed.as_ptr(),
-                width as isize,
-                1,
-                0.0,
-                1.0,
-                false,
-                false,
-                false,
-                gemm::Parallelism::None,
-            );
-        }
+        super::block_product(scores, traj, &self.packed, rows, width, kc, true);
         for (r, row) in scores.chunks_exact_mut(kc).enumerate() {
             let p = seq.rest[first + r];
             for (c, score) in row.iter_mut().enumerate() {

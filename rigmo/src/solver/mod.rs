@@ -75,6 +75,45 @@ impl Default for SolverConfig {
     }
 }
 
+/// `dst = lhs · rhs` in f64 with `lhs` [rows, inner] row-major and `rhs` [inner, cols]:
+/// row-major, or with `rhs_transposed` the transpose of a row-major [cols, inner]. `dst`
+/// is resized to [rows, cols] row-major. Single-threaded: callers run it per fixed-size
+/// block of vertices in parallel, so the result does not depend on the thread count.
+pub(crate) fn block_product(dst: &mut Vec<f64>, lhs: &[f64], rhs: &[f64], rows: usize, inner: usize, cols: usize, rhs_transposed: bool) {
+    assert!(
+        lhs.len() >= rows * inner && rhs.len() >= inner * cols,
+        "block product operands too short"
+    );
+    dst.clear();
+    dst.resize(rows * cols, 0.0);
+    let (rhs_cs, rhs_rs) = if rhs_transposed { (inner as isize, 1) } else { (1, cols as isize) };
+    // SAFETY: the lengths were checked above against the strides given, and `dst` is a
+    // separate, live buffer of exactly rows×cols elements.
+    unsafe {
+        gemm::gemm(
+            rows,
+            cols,
+            inner,
+            dst.as_mut_ptr(),
+            1,
+            cols as isize,
+            false,
+            lhs.as_ptr(),
+            1,
+            inner as isize,
+            rhs.as_ptr(),
+            rhs_cs,
+            rhs_rs,
+            0.0,
+            1.0,
+            false,
+            false,
+            false,
+            gemm::Parallelism::None,
+        );
+    }
+}
+
 /// What happened during a solve, for reports.
 #[derive(Clone, Debug, Default, Serialize)]
 pub struct SolveReport {

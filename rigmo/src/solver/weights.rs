@@ -173,34 +173,7 @@ fn cross_terms(seq: &Sequence, motions: &[f64], k: usize, first: usize, rows: us
             dst[2] = v[2] as f64;
         }
     }
-    let cols = 4 * k;
-    s.cross.clear();
-    s.cross.resize(rows * cols, 0.0);
-    // SAFETY: the three matrices are live, non-overlapping buffers of exactly
-    // rows×cols, rows×width and width×cols elements, all row-major with the strides given.
-    unsafe {
-        gemm::gemm(
-            rows,
-            cols,
-            width,
-            s.cross.as_mut_ptr(),
-            1,
-            cols as isize,
-            false,
-            s.trajectories.as_ptr(),
-            1,
-            width as isize,
-            motions.as_ptr(),
-            1,
-            cols as isize,
-            0.0,
-            1.0,
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
-        );
-    }
+    super::block_product(&mut s.cross, &s.trajectories, motions, rows, width, 4 * k, false);
 }
 
 /// One vertex's weights. `cross`: [4K], its cross terms with every bone (see
