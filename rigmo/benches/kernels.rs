@@ -1,5 +1,8 @@
 //! Kernel benchmarks: LBS, the transform step and the weight step on a synthetic bending
 //! cylinder (8 bones, 96 rings × 10 = 960 vertices, 60 frames). Run `cargo bench -p rigmo`.
+//! The cylinder is exactly a skinned mesh, so the steps are also timed on a copy with a
+//! per-vertex wobble that no rig reproduces, as on real caches (the transform step takes
+//! another path where the fit is within rounding).
 
 use criterion::{criterion_group, criterion_main, Criterion};
 use rigmo::skinning::skin_points_lbs;
@@ -32,6 +35,28 @@ fn kernels(c: &mut Criterion) {
         b.iter(|| {
             let mut inf = rig.influences.clone();
             weights::update(&seq, &world, k, &cfg, &mut inf)
+        })
+    });
+    // A wobble of up to 0.01 (the cylinder's radius is 0.2), different per vertex and frame.
+    let wobbly: Vec<[f32; 3]> = frames
+        .iter()
+        .enumerate()
+        .map(|(j, v)| {
+            let phase = j as f32 * 0.37;
+            [v[0], v[1] + 0.01 * phase.sin(), v[2] + 0.01 * (1.3 * phase).cos()]
+        })
+        .collect();
+    let seq_wobbly = Sequence::new(&rest, &wobbly).unwrap();
+    group.bench_function("transform step (all frames, wobble)", |b| {
+        b.iter(|| {
+            let mut w = world.clone();
+            transforms::update(&seq_wobbly, &rig.influences, &mut w, k)
+        })
+    });
+    group.bench_function("weight step (all vertices, wobble)", |b| {
+        b.iter(|| {
+            let mut inf = rig.influences.clone();
+            weights::update(&seq_wobbly, &world, k, &cfg, &mut inf)
         })
     });
     group.finish();
