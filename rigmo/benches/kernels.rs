@@ -25,18 +25,6 @@ fn kernels(c: &mut Criterion) {
     group.bench_function("skin_points_lbs (one frame)", |b| {
         b.iter(|| skin_points_lbs(&rest, &rig.influences, &world[..k]))
     });
-    group.bench_function("transform step (all frames)", |b| {
-        b.iter(|| {
-            let mut w = world.clone();
-            transforms::update(&seq, &rig.influences, &mut w, k)
-        })
-    });
-    group.bench_function("weight step (all vertices)", |b| {
-        b.iter(|| {
-            let mut inf = rig.influences.clone();
-            weights::update(&seq, &world, k, &cfg, &mut inf)
-        })
-    });
     // A wobble of up to 0.01 (the cylinder's radius is 0.2), different per vertex and frame.
     let wobbly: Vec<[f32; 3]> = frames
         .iter()
@@ -47,18 +35,20 @@ fn kernels(c: &mut Criterion) {
         })
         .collect();
     let seq_wobbly = Sequence::new(&rest, &wobbly).unwrap();
-    group.bench_function("transform step (all frames, wobble)", |b| {
-        b.iter(|| {
-            let mut w = world.clone();
-            transforms::update(&seq_wobbly, &rig.influences, &mut w, k)
-        })
-    });
-    group.bench_function("weight step (all vertices, wobble)", |b| {
-        b.iter(|| {
-            let mut inf = rig.influences.clone();
-            weights::update(&seq_wobbly, &world, k, &cfg, &mut inf)
-        })
-    });
+    for (suffix, seq) in [("", &seq), (", wobble", &seq_wobbly)] {
+        group.bench_function(format!("transform step (all frames{suffix})"), |b| {
+            b.iter(|| {
+                let mut w = world.clone();
+                transforms::update(seq, &rig.influences, &mut w, k)
+            })
+        });
+        group.bench_function(format!("weight step (all vertices{suffix})"), |b| {
+            b.iter(|| {
+                let mut inf = rig.influences.clone();
+                weights::update(seq, &world, k, &cfg, &mut inf)
+            })
+        });
+    }
     group.finish();
 }
 

@@ -207,11 +207,10 @@ impl PackedMotions {
         m
     }
 
-    /// The vertex's sampled trajectory against its rest point `p`: per sample, v pᵀ
-    /// (row-major) then v.
+    /// Appends the vertex's sampled trajectory against its rest point `p` to `out`: per
+    /// sample, v pᵀ (row-major) then v.
     fn pack_trajectory(seq: &Sequence, samples: &[usize], i: usize, out: &mut Vec<f64>) {
         let p = seq.rest[i];
-        out.clear();
         for &t in samples {
             let v = seq.pos(t, i);
             for a in [v.x, v.y, v.z] {
@@ -229,10 +228,8 @@ impl PackedMotions {
         let kc = self.u.len();
         let width = self.stride;
         traj.clear();
-        let mut one = Vec::with_capacity(width);
         for i in first..first + rows {
-            Self::pack_trajectory(seq, samples, i, &mut one);
-            traj.extend_from_slice(&one);
+            Self::pack_trajectory(seq, samples, i, traj);
         }
         super::block_product(scores, traj, &self.packed, rows, width, kc, true);
         for (r, row) in scores.chunks_exact_mut(kc).enumerate() {

@@ -355,11 +355,8 @@ mod tests {
     /// G = AᵀA for m columns of a random [rows, m] matrix, h = Aᵀv: a vertex's normal
     /// equations, as the weight step builds them.
     fn random_problem(m: usize, seed: u64) -> (Vec<f64>, Vec<f64>) {
-        let mut state = seed.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-        let mut next = move || {
-            state = state.wrapping_mul(6364136223846793005).wrapping_add(1442695040888963407);
-            (state >> 11) as f64 / (1u64 << 53) as f64 - 0.5
-        };
+        let mut rng = crate::network::data::Rng::new(seed);
+        let mut next = move || rng.range(-0.5, 0.5);
         let rows = 3 * m;
         let a: Vec<f64> = (0..rows * m).map(|_| next()).collect();
         let v: Vec<f64> = (0..rows).map(|_| next()).collect();

@@ -35,22 +35,6 @@ pub fn supports(influences: &[Influences], k: usize) -> Vec<Vec<(u32, f64)>> {
     out
 }
 
-fn reconstruct_frame(seq: &Sequence, influences: &[Influences], frame: &[Rigid], out: &mut [DVec3]) {
-    for (i, (inf, o)) in influences.iter().zip(out.iter_mut()).enumerate() {
-        let p = seq.rest[i];
-        let mut acc = DVec3::ZERO;
-        for (b, w) in inf.iter() {
-            acc += w * frame[b as usize].apply(p);
-        }
-        *o = acc;
-    }
-}
-
-/// Σ_i |v_ti − v̂_ti|² of one frame's reconstruction.
-fn frame_residual(seq: &Sequence, t: usize, recon: &[DVec3]) -> f64 {
-    recon.iter().enumerate().map(|(i, r)| (seq.pos(t, i) - *r).length_squared()).sum()
-}
-
 /// A bone's frame-independent sums over its support for one transform step (the weights
 /// do not change within it): Σ w², Σ w² p, Σ w² p pᵀ and Σ w² |p|².
 struct SupportMoments {
@@ -313,13 +297,7 @@ pub fn total_error(seq: &Sequence, influences: &[Influences], world: &[Rigid], k
     let errors: Vec<f64> = world
         .par_chunks(k)
         .enumerate()
-        .map_init(
-            || vec![DVec3::ZERO; seq.vertices],
-            |recon, (t, frame)| {
-                reconstruct_frame(seq, influences, frame, recon);
-                frame_residual(seq, t, recon)
-            },
-        )
+        .map(|(t, frame)| frame_error(seq, influences, frame, t))
         .collect();
     errors.iter().sum()
 }
@@ -328,6 +306,22 @@ pub fn total_error(seq: &Sequence, influences: &[Influences], world: &[Rigid], k
 mod tests {
     use super::*;
     use glam::DQuat;
+
+    fn reconstruct_frame(seq: &Sequence, influences: &[Influences], frame: &[Rigid], out: &mut [DVec3]) {
+        for (i, (inf, o)) in influences.iter().zip(out.iter_mut()).enumerate() {
+            let p = seq.rest[i];
+            let mut acc = DVec3::ZERO;
+            for (b, w) in inf.iter() {
+                acc += w * frame[b as usize].apply(p);
+            }
+            *o = acc;
+        }
+    }
+
+    /// Σ_i |v_ti − v̂_ti|² of one frame's reconstruction.
+    fn frame_residual(seq: &Sequence, t: usize, recon: &[DVec3]) -> f64 {
+        recon.iter().enumerate().map(|(i, r)| (seq.pos(t, i) - *r).length_squared()).sum()
+    }
 
     /// The sweep written directly: the reconstruction per vertex, each bone's residual sums
     /// over its support, and the reconstruction moved after each bone.
