@@ -221,31 +221,148 @@ impl ProcrustesSums {
 }
 
 /// Rotation `R` maximising `Σ y·(R p)` from the cross-covariance `S = Σ p yᵀ`
-/// (Horn 1987, closed-form absolute orientation with unit quaternions).
+/// (Horn 1987, closed-form absolute orientation with unit quaternions): the eigenvector of
+/// the largest eigenvalue of Horn's symmetric 4×4 matrix N.
+///
+/// The eigenvalue comes from Newton's method on N's characteristic polynomial and the
+/// eigenvector from the adjugate of N − λI (the "quaternion characteristic polynomial"
+/// method of Theobald 2005), a few hundred operations against a full Jacobi
+/// decomposition's thousands; the transform step calls this once per bone and frame. Where
+/// the largest eigenvalue is (nearly) repeated, so that the adjugate loses the direction,
+/// the Jacobi decomposition decides.
 pub fn horn_rotation(s: &[[f64; 3]; 3]) -> DQuat {
+    let n = horn_matrix(s);
+    let q = largest_eigenvector_by_polynomial(&n, s).unwrap_or_else(|| {
+        let (_vals, vecs) = symmetric_eigen::<4>(n);
+        [vecs[0][0], vecs[1][0], vecs[2][0], vecs[3][0]]
+    });
+    unit_quaternion(q)
+}
+
+/// Horn's N: for a unit quaternion q (w, x, y, z order), qᵀ N q = tr(R(q) S).
+fn horn_matrix(s: &[[f64; 3]; 3]) -> [[f64; 4]; 4] {
     let (sxx, sxy, sxz) = (s[0][0], s[0][1], s[0][2]);
     let (syx, syy, syz) = (s[1][0], s[1][1], s[1][2]);
     let (szx, szy, szz) = (s[2][0], s[2][1], s[2][2]);
-    let n = [
+    [
         [sxx + syy + szz, syz - szy, szx - sxz, sxy - syx],
         [syz - szy, sxx - syy - szz, sxy + syx, szx + sxz],
         [szx - sxz, sxy + syx, -sxx + syy - szz, syz + szy],
         [sxy - syx, szx + sxz, syz + szy, -sxx - syy + szz],
-    ];
-    let (_vals, vecs) = symmetric_eigen::<4>(n);
-    let (w, x, y, z) = (vecs[0][0], vecs[1][0], vecs[2][0], vecs[3][0]);
-    let q = DQuat::from_xyzw(x, y, z, w);
+    ]
+}
+
+/// (w, x, y, z) normalised, with the canonical sign w ≥ 0 (so output bytes do not depend
+/// on which solver found the vector); the identity where it has no length.
+fn unit_quaternion(q: [f64; 4]) -> DQuat {
+    let q = DQuat::from_xyzw(q[1], q[2], q[3], q[0]);
     let len = q.length();
     if !(len > 1e-300) || !len.is_finite() {
         return DQuat::IDENTITY;
     }
     let q = q / len;
-    // A canonical sign (w ≥ 0) keeps output bytes independent of the eigen solver's sign.
     if q.w < 0.0 {
         -q
     } else {
         q
     }
+}
+
+/// The eigenvector of N's largest eigenvalue, or `None` where this method cannot be
+/// trusted with it (the top eigenvalue nearly repeated, or no convergence).
+///
+/// N is traceless, so det(N − λI) = λ⁴ + c₂λ² + c₁λ + c₀ with c₂ = −2|S|², c₁ = −8 det S
+/// and c₀ = det N. All its roots are real and the largest is at most √3·|S| (it is
+/// max_R tr(RS), at most the sum of S's singular values), so Newton's method started there
+/// descends monotonically onto it.
+fn largest_eigenvector_by_polynomial(n: &[[f64; 4]; 4], s: &[[f64; 3]; 3]) -> Option<[f64; 4]> {
+    let frob2: f64 = s.iter().flatten().map(|v| v * v).sum();
+    if !(frob2 > 1e-300) || !frob2.is_finite() {
+        return None;
+    }
+    let det_s = s[0][0] * (s[1][1] * s[2][2] - s[1][2] * s[2][1]) - s[0][1] * (s[1][0] * s[2][2] - s[1][2] * s[2][0])
+        + s[0][2] * (s[1][0] * s[2][1] - s[1][1] * s[2][0]);
+    let c2 = -2.0 * frob2;
+    let c1 = -8.0 * det_s;
+    let c0 = det4(n);
+    let scale = (3.0 * frob2).sqrt();
+    let mut lambda = scale;
+    let mut converged = false;
+    for _ in 0..64 {
+        let l2 = lambda * lambda;
+        let f = (l2 + c2) * l2 + c1 * lambda + c0;
+        let df = 4.0 * l2 * lambda + 2.0 * c2 * lambda + c1;
+        if !(df.abs() > 1e-300) {
+            break;
+        }
+        let step = f / df;
+        lambda -= step;
+        if step.abs() <= 1e-14 * scale {
+            converged = true;
+            break;
+        }
+    }
+    if !converged || !lambda.is_finite() {
+        return None;
+    }
+    // Each column of adj(N − λI) is a multiple of the eigenvector; the longest is the most
+    // accurate. Its length is about the product of the gaps to the other eigenvalues, so a
+    // short one means a nearly repeated top eigenvalue.
+    let mut a = *n;
+    for (i, row) in a.iter_mut().enumerate() {
+        row[i] -= lambda;
+    }
+    let mut best = [0.0; 4];
+    let mut best_len2 = 0.0;
+    for col in 0..4 {
+        let v = adjugate_column(&a, col);
+        let len2: f64 = v.iter().map(|x| x * x).sum();
+        if len2 > best_len2 {
+            best_len2 = len2;
+            best = v;
+        }
+    }
+    let scale3 = scale * scale * scale;
+    (best_len2.sqrt() > 1e-6 * scale3).then_some(best)
+}
+
+/// Column `col` of the adjugate of the symmetric 4×4 `a`: the cofactors of row `col`.
+fn adjugate_column(a: &[[f64; 4]; 4], col: usize) -> [f64; 4] {
+    let rows: [usize; 3] = match col {
+        0 => [1, 2, 3],
+        1 => [0, 2, 3],
+        2 => [0, 1, 3],
+        _ => [0, 1, 2],
+    };
+    let mut out = [0.0; 4];
+    for (j, o) in out.iter_mut().enumerate() {
+        let cols: [usize; 3] = match j {
+            0 => [1, 2, 3],
+            1 => [0, 2, 3],
+            2 => [0, 1, 3],
+            _ => [0, 1, 2],
+        };
+        let m = |r: usize, c: usize| a[rows[r]][cols[c]];
+        let minor = m(0, 0) * (m(1, 1) * m(2, 2) - m(1, 2) * m(2, 1)) - m(0, 1) * (m(1, 0) * m(2, 2) - m(1, 2) * m(2, 0))
+            + m(0, 2) * (m(1, 0) * m(2, 1) - m(1, 1) * m(2, 0));
+        *o = if (col + j) % 2 == 0 { minor } else { -minor };
+    }
+    out
+}
+
+/// Determinant of a 4×4 matrix by 2×2 minors of its top and bottom row pairs.
+fn det4(a: &[[f64; 4]; 4]) -> f64 {
+    let top = |i: usize, j: usize| a[0][i] * a[1][j] - a[0][j] * a[1][i];
+    let bottom = |i: usize, j: usize| a[2][i] * a[3][j] - a[2][j] * a[3][i];
+    top(0, 1) * bottom(2, 3) - top(0, 2) * bottom(1, 3) + top(0, 3) * bottom(1, 2) + top(1, 2) * bottom(0, 3) - top(1, 3) * bottom(0, 2)
+        + top(2, 3) * bottom(0, 1)
+}
+
+/// The Jacobi decomposition's answer, kept for tests that check the fast path against it.
+#[cfg(test)]
+fn horn_rotation_by_jacobi(s: &[[f64; 3]; 3]) -> DQuat {
+    let (_vals, vecs) = symmetric_eigen::<4>(horn_matrix(s));
+    unit_quaternion([vecs[0][0], vecs[1][0], vecs[2][0], vecs[3][0]])
 }
 
 /// Diagonal of the axis-aligned bounding box of `points`; 0 for an empty set.
@@ -268,6 +385,68 @@ pub fn bbox_diagonal<I: IntoIterator<Item = DVec3>>(points: I) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// tr(R S): what the rotation solve maximises.
+    fn fit(q: DQuat, s: &[[f64; 3]; 3]) -> f64 {
+        let r = DMat3::from_quat(q);
+        (0..3).map(|a| (0..3).map(|c| r.col(c)[a] * s[c][a]).sum::<f64>()).sum()
+    }
+
+    #[test]
+    fn the_polynomial_rotation_solve_matches_the_jacobi_one() {
+        let mut rng = crate::network::data::Rng::new(7);
+        let mut fallbacks = 0;
+        for trial in 0..2000 {
+            // Cross-covariances of noisy rotated point sets, some nearly rank 1 or 2, at
+            // scales far from 1.
+            let rot = DQuat::from_axis_angle(rng.unit_vector(), rng.range(0.0, std::f64::consts::PI));
+            let flat = [1.0, rng.range(0.0, 1.0), rng.range(0.0, 1.0).powi(1 + trial % 4)];
+            let scale = 10f64.powf(rng.range(-6.0, 6.0));
+            let r = DMat3::from_quat(rot);
+            let mut s = [[0.0; 3]; 3];
+            for _ in 0..6 {
+                let p = DVec3::new(rng.gaussian() * flat[0], rng.gaussian() * flat[1], rng.gaussian() * flat[2]);
+                let y = r * p + 0.05 * DVec3::new(rng.gaussian(), rng.gaussian(), rng.gaussian());
+                for a in 0..3 {
+                    for c in 0..3 {
+                        s[a][c] += scale * p[a] * y[c];
+                    }
+                }
+            }
+            let fast = horn_rotation(&s);
+            let reference = horn_rotation_by_jacobi(&s);
+            if largest_eigenvector_by_polynomial(&horn_matrix(&s), &s).is_none() {
+                fallbacks += 1;
+            }
+            let norm: f64 = s.iter().flatten().map(|v| v * v).sum::<f64>().sqrt();
+            assert!((fast.length() - 1.0).abs() < 1e-12 && fast.w >= 0.0, "trial {trial}: {fast:?}");
+            assert!(
+                fit(fast, &s) >= fit(reference, &s) - 1e-11 * norm,
+                "trial {trial}: fast {} below Jacobi {}",
+                fit(fast, &s),
+                fit(reference, &s)
+            );
+            assert!(fast.dot(reference).abs() > 1.0 - 1e-8, "trial {trial}: {fast:?} vs {reference:?}");
+        }
+        // The fast path is the common one.
+        assert!(fallbacks < 20, "{fallbacks} of 2000 fell back to Jacobi");
+    }
+
+    #[test]
+    fn a_rotation_solve_with_a_repeated_top_eigenvalue_still_maximises() {
+        // diag(1, 1, −1): the identity and a half turn about x fit equally well; so does
+        // any rotation in between, and the adjugate has no direction to give.
+        for s in [
+            [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, -1.0]],
+            [[0.0; 3]; 3],
+            [[2.0, 0.0, 0.0], [0.0, 0.0, 0.0], [0.0, 0.0, 0.0]],
+        ] {
+            let q = horn_rotation(&s);
+            let best = fit(horn_rotation_by_jacobi(&s), &s);
+            assert!((q.length() - 1.0).abs() < 1e-12);
+            assert!(fit(q, &s) >= best - 1e-12, "{s:?}: {} against {best}", fit(q, &s));
+        }
+    }
 
     #[test]
     fn eigen_of_diagonal_is_sorted() {

@@ -449,9 +449,9 @@ fn solves_that_stall_early_are_no_worse_with_swaps() {
 fn a_swap_that_does_not_pay_resumes_the_descent_from_the_best_rig() {
     // Two bones share the first segment of a three-segment cylinder, one has to explain the
     // other two. The plain descent moves the layout itself, 1-2% an iteration, so it does
-    // not stall at this tolerance; the swapping solve stalls at the early level, and its
-    // swap is worse than the descent. It must then go back to the best rig, where the next
-    // iteration gives exactly what the plain descent gave.
+    // not stall at this tolerance; the swapping solve stalls at the early level and swaps.
+    // A swap that does not pay must send it back to the best rig, so that the next
+    // iteration gives exactly what one iteration from that rig gives.
     let (rest, frames, labels) = two_bones_on_the_first_of_three_segments();
     let seq = Sequence::new(&rest, &frames).unwrap();
     let cfg = SolverConfig {
@@ -459,21 +459,48 @@ fn a_swap_that_does_not_pay_resumes_the_descent_from_the_best_rig() {
         tolerance: 0.002,
         ..Default::default()
     };
-    let run = |swaps: bool| {
-        let mut state = State::from_labels(&seq, &labels, seq.diagonal());
-        alternate(&seq, &cfg, &mut state, cfg.iterations, swaps, seq.diagonal(), &mut quiet);
+    let diag = seq.diagonal();
+    let run = |swaps: bool, iterations: usize| {
+        let mut state = State::from_labels(&seq, &labels, diag);
+        alternate(&seq, &cfg, &mut state, iterations, swaps, diag, &mut quiet);
         state
     };
-    let (plain, swapped) = (run(false), run(true));
+    let (plain, swapped) = (run(false, cfg.iterations), run(true, cfg.iterations));
     assert_eq!(plain.iterations_done, cfg.iterations, "the plain descent does not stall");
-    let at = swapped
+    let rises: Vec<usize> = swapped
         .history
         .windows(2)
-        .position(|w| w[1] > w[0])
-        .expect("a swap raises the error");
-    assert_eq!(swapped.history[..=at], plain.history[..=at], "the same descent up to the swap");
+        .enumerate()
+        .filter(|(_, w)| w[1] > w[0])
+        .map(|(at, _)| at)
+        .collect();
+    let first = *rises.first().expect("a swap raises the error");
+    assert_eq!(
+        swapped.history[..=first],
+        plain.history[..=first],
+        "the same descent up to the first swap"
+    );
     assert!(swapped.reseeded > 0, "the swap is counted");
-    let resumed = swapped.history[at + 1..].iter().position(|&e| e == plain.history[at + 1]);
-    assert!(resumed.is_some(), "the descent resumes from the rig before the swap");
-    assert!(swapped.err < swapped.history[at], "and goes on improving");
+    // For each swap, the best rig when it was made (the same solve, stopped there), and the
+    // error one plain iteration from it.
+    let failed_and_resumed = rises.iter().any(|&at| {
+        let mut before = run(true, at);
+        let best = before.err;
+        alternate(&seq, &cfg, &mut before, 1, false, diag, &mut quiet);
+        let resumed = before.history[before.history.len() - 1];
+        let after = &swapped.history[at + 1..];
+        match after.iter().position(|&e| e == resumed) {
+            // Unpaid: nothing between the swap and the resumption beat the rig before it.
+            Some(back) => after[..back]
+                .iter()
+                .all(|&e| crate::metrics::e_rms_from_sum(best, seq.vertices, seq.frame_count, diag) <= e),
+            None => false,
+        }
+    });
+    assert!(
+        failed_and_resumed,
+        "a swap that did not pay resumed from the rig before it: {:?}",
+        swapped.history
+    );
+    assert!(swapped.err < plain.err, "and the solve ends better than the plain descent");
 }

@@ -170,7 +170,16 @@ impl OverlapMoments {
     }
 }
 
-/// One sweep over bones in every frame; returns Σ_{t,i} |v − v̂|² after the update.
+/// Sweeps over the bones per transform step. A frame's data sums are gathered once, so a
+/// further sweep costs only the Procrustes solves and the 4×4 moment updates, and brings
+/// the transforms closer to their optimum for the weights. Measured with
+/// `tools/solver_ab.py` on the 11 non-exact shared sequences and a 10,000-vertex soft-body
+/// cache at seeds 0-2 (session-9 note on issue 6): 3 sweeps lowered E_RMS by 7-13% in
+/// geometric mean for 1.1-1.2× the time, 2 sweeps by 4-9% for about the same time.
+pub const SWEEPS_PER_STEP: usize = 3;
+
+/// [`SWEEPS_PER_STEP`] sweeps over bones in every frame; returns Σ_{t,i} |v − v̂|² after
+/// the update.
 ///
 /// Per frame, one pass over the vertices gathers each bone's data sums
 /// `D_k = Σ_i w_ik [p_i; 1] v_iᵀ`; the reconstruction's part comes from [`OverlapMoments`]
@@ -209,7 +218,7 @@ pub fn update(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k:
                         OverlapMoments::add_product(acc, &pairs.c[e], &frame[pairs.bone[e] as usize]);
                     }
                 }
-                for b in 0..k {
+                for b in (0..SWEEPS_PER_STEP).flat_map(|_| 0..k) {
                     if support[b].is_empty() {
                         continue;
                     }
@@ -323,7 +332,7 @@ mod tests {
         recon.iter().enumerate().map(|(i, r)| (seq.pos(t, i) - *r).length_squared()).sum()
     }
 
-    /// The sweep written directly: the reconstruction per vertex, each bone's residual sums
+    /// The sweeps written directly: the reconstruction per vertex, each bone's residual sums
     /// over its support, and the reconstruction moved after each bone.
     fn sweep_by_vertices(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize) -> f64 {
         let support = supports(influences, k);
@@ -332,7 +341,7 @@ mod tests {
         for (t, frame) in world.chunks_mut(k).enumerate() {
             let mut recon = vec![DVec3::ZERO; seq.vertices];
             reconstruct_frame(seq, influences, frame, &mut recon);
-            for (b, sup) in support.iter().enumerate() {
+            for (b, sup) in (0..SWEEPS_PER_STEP).flat_map(|_| support.iter().enumerate()) {
                 if sup.is_empty() {
                     continue;
                 }
