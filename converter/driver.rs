@@ -30,8 +30,9 @@ impl Default for ConvertOptions {
     }
 }
 
-/// Transform steps after the weights are rounded to the file's encoding. One sweep takes
-/// the transforms most of the way back to a fit; a second is cheap next to any solve.
+/// Transform steps after the weights are rounded to the file's encoding (each makes
+/// `rigmo::solver::transforms::SWEEPS_PER_STEP` sweeps over the bones). One step takes the
+/// transforms most of the way back to a fit; a second is cheap next to any solve.
 const QUANTIZED_REFIT_SWEEPS: usize = 2;
 
 /// How the RigMo network's bones start the solver.
