@@ -1,5 +1,5 @@
-//! Kernel benchmarks: LBS, the transform step and the weight step on a synthetic bending
-//! cylinder (8 bones, 96 rings × 10 = 960 vertices, 60 frames). Run `cargo bench -p rigmo`.
+//! Kernel benchmarks: LBS, the transform step, the weight step and the rotation solve on a
+//! synthetic bending cylinder (8 bones, 96 rings × 10 = 960 vertices, 60 frames). Run `cargo bench -p rigmo`.
 //! The cylinder is exactly a skinned mesh, so the steps are also timed on a copy with a
 //! per-vertex wobble that no rig reproduces, as on real caches (the transform step takes
 //! another path where the fit is within rounding).
@@ -49,6 +49,30 @@ fn kernels(c: &mut Criterion) {
             })
         });
     }
+    // The rotation solve inside every Procrustes fit: the characteristic-polynomial path
+    // against the Jacobi decomposition it falls back to, on cross-covariances of the
+    // cylinder's rings.
+    let covariances: Vec<[[f64; 3]; 3]> = (0..256)
+        .map(|j| {
+            let m = world[j % world.len()];
+            let mut s = [[0.0; 3]; 3];
+            for p in rest.iter().skip(j % 10).step_by(10).take(40) {
+                let y = m.apply(*p);
+                for a in 0..3 {
+                    for c in 0..3 {
+                        s[a][c] += p[a] * y[c];
+                    }
+                }
+            }
+            s
+        })
+        .collect();
+    group.bench_function("horn_rotation (256 solves)", |b| {
+        b.iter(|| covariances.iter().map(|s| rigmo::math::horn_rotation(s).w).sum::<f64>())
+    });
+    group.bench_function("horn_rotation_by_jacobi (256 solves)", |b| {
+        b.iter(|| covariances.iter().map(|s| rigmo::math::horn_rotation_by_jacobi(s).w).sum::<f64>())
+    });
     group.finish();
 }
 

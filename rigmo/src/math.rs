@@ -305,49 +305,43 @@ fn largest_eigenvector_by_polynomial(n: &[[f64; 4]; 4], s: &[[f64; 3]; 3]) -> Op
     if !converged || !lambda.is_finite() {
         return None;
     }
-    // Each column of adj(N − λI) is a multiple of the eigenvector; the longest is the most
-    // accurate. Its length is about the product of the gaps to the other eigenvalues, so a
-    // short one means a nearly repeated top eigenvalue.
+    // For a simple top eigenvalue, adj(N − λI) = Π_{i>1}(λ_i − λ) · v vᵀ: every column is a
+    // multiple of the eigenvector v, and the diagonal holds v_j² times the product of the
+    // gaps. The column of the largest diagonal entry is the most accurate; a small one
+    // means a nearly repeated top eigenvalue.
     let mut a = *n;
     for (i, row) in a.iter_mut().enumerate() {
         row[i] -= lambda;
     }
-    let mut best = [0.0; 4];
-    let mut best_len2 = 0.0;
-    for col in 0..4 {
-        let v = adjugate_column(&a, col);
-        let len2: f64 = v.iter().map(|x| x * x).sum();
-        if len2 > best_len2 {
-            best_len2 = len2;
-            best = v;
-        }
-    }
+    let diagonal: [f64; 4] = std::array::from_fn(|j| cofactor(&a, j, j));
+    let col = (0..4).max_by(|&i, &j| diagonal[i].abs().total_cmp(&diagonal[j].abs())).unwrap_or(0);
+    let best: [f64; 4] = std::array::from_fn(|j| if j == col { diagonal[col] } else { cofactor(&a, col, j) });
+    let best_len2: f64 = best.iter().map(|x| x * x).sum();
     let scale3 = scale * scale * scale;
     (best_len2.sqrt() > 1e-6 * scale3).then_some(best)
 }
 
-/// Column `col` of the adjugate of the symmetric 4×4 `a`: the cofactors of row `col`.
-fn adjugate_column(a: &[[f64; 4]; 4], col: usize) -> [f64; 4] {
-    let rows: [usize; 3] = match col {
-        0 => [1, 2, 3],
-        1 => [0, 2, 3],
-        2 => [0, 1, 3],
-        _ => [0, 1, 2],
-    };
-    let mut out = [0.0; 4];
-    for (j, o) in out.iter_mut().enumerate() {
-        let cols: [usize; 3] = match j {
+/// The cofactor of entry (`row`, `col`) of the 4×4 `a`: the signed determinant of `a`
+/// without that row and column. For symmetric `a` it is entry (`col`, `row`), and so also
+/// (`row`, `col`), of the adjugate.
+fn cofactor(a: &[[f64; 4]; 4], row: usize, col: usize) -> f64 {
+    let others = |skip: usize| -> [usize; 3] {
+        match skip {
             0 => [1, 2, 3],
             1 => [0, 2, 3],
             2 => [0, 1, 3],
             _ => [0, 1, 2],
-        };
-        let m = |r: usize, c: usize| a[rows[r]][cols[c]];
-        let minor = m(0, 0) * (m(1, 1) * m(2, 2) - m(1, 2) * m(2, 1)) - m(0, 1) * (m(1, 0) * m(2, 2) - m(1, 2) * m(2, 0))
-            + m(0, 2) * (m(1, 0) * m(2, 1) - m(1, 1) * m(2, 0));
-        *o = if (col + j) % 2 == 0 { minor } else { -minor };
+        }
+    };
+    let (rows, cols) = (others(row), others(col));
+    let m = |r: usize, c: usize| a[rows[r]][cols[c]];
+    let minor = m(0, 0) * (m(1, 1) * m(2, 2) - m(1, 2) * m(2, 1)) - m(0, 1) * (m(1, 0) * m(2, 2) - m(1, 2) * m(2, 0))
+        + m(0, 2) * (m(1, 0) * m(2, 1) - m(1, 1) * m(2, 0));
+    if (row + col) % 2 == 0 {
+        minor
+    } else {
+        -minor
     }
-    out
 }
 
 /// Determinant of a 4×4 matrix by 2×2 minors of its top and bottom row pairs.
@@ -358,9 +352,9 @@ fn det4(a: &[[f64; 4]; 4]) -> f64 {
         + top(2, 3) * bottom(0, 1)
 }
 
-/// The Jacobi decomposition's answer, kept for tests that check the fast path against it.
-#[cfg(test)]
-fn horn_rotation_by_jacobi(s: &[[f64; 3]; 3]) -> DQuat {
+/// [`horn_rotation`] by the full Jacobi decomposition of N alone: the reference the fast
+/// path is tested and benchmarked against.
+pub fn horn_rotation_by_jacobi(s: &[[f64; 3]; 3]) -> DQuat {
     let (_vals, vecs) = symmetric_eigen::<4>(horn_matrix(s));
     unit_quaternion([vecs[0][0], vecs[1][0], vecs[2][0], vecs[3][0]])
 }
