@@ -173,9 +173,10 @@ impl OverlapMoments {
 /// Sweeps over the bones per transform step. A frame's data sums are gathered once, so a
 /// further sweep costs only the Procrustes solves and the 4×4 moment updates, and brings
 /// the transforms closer to their optimum for the weights. Measured with
-/// `tools/solver_ab.py` on the 11 non-exact shared sequences and a 10,000-vertex soft-body
-/// cache at seeds 0-2 (session-9 note on issue 6): 3 sweeps lowered E_RMS by 7-13% in
-/// geometric mean for 1.1-1.2× the time, 2 sweeps by 4-9% for about the same time.
+/// `tools/solver_ab.py` against one sweep on 10 non-exact shared sequences and a
+/// 10,000-vertex soft-body cache at seeds 0-2 (session-9 note on issue 6): 3 sweeps lowered
+/// E_RMS by 1.5%, 1.5% and 8% in geometric mean for 1.1-1.2× the time; 2 sweeps at seeds 1
+/// and 2 by −0.4% and 5%.
 pub const SWEEPS_PER_STEP: usize = 3;
 
 /// [`SWEEPS_PER_STEP`] sweeps over bones in every frame; returns Σ_{t,i} |v − v̂|² after
