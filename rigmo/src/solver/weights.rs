@@ -246,11 +246,17 @@ fn solve_vertex(
     }
     simplex_qp(&s.gram, &s.rhs, m, &mut s.w, Start::Given);
 
-    // More than `keep` non-zero weights: keep the largest and solve again on those.
+    // More than `keep` non-zero weights: keep the largest and solve again on those. Then
+    // one exchange: the candidate ranked just below the cut in place of the kept bone with
+    // the least weight, kept where it fits the vertex better. Measured with
+    // tools/solver_ab.py on 10 non-exact shared sequences and a soft-body cache at seeds
+    // 0-4 (session-9 note on issue 6): E_RMS 0.951, 0.970, 1.018, 0.979 and 1.009 in
+    // geometric mean at the same time, and 0.909 on a 40,000-vertex sheet.
     let nonzero = s.w.iter().filter(|w| **w > 0.0).count();
     let mut chosen = [0usize; MAX_INFLUENCES];
     let mut chosen_w = [0.0f64; MAX_INFLUENCES];
     let used;
+    let err;
     if nonzero > keep {
         let mut all = [0usize; 32];
         for (a, slot) in all.iter_mut().enumerate().take(m) {
@@ -258,21 +264,19 @@ fn solve_vertex(
         }
         let all = &mut all[..m];
         all.sort_by(|&a, &b| s.w[b].partial_cmp(&s.w[a]).unwrap_or(std::cmp::Ordering::Equal).then(a.cmp(&b)));
-        let order = &mut all[..keep];
-        order.sort_unstable();
-        s.sub_gram.clear();
-        s.sub_rhs.clear();
-        for &a in order.iter() {
-            s.sub_rhs.push(s.rhs[a]);
-            for &b in order.iter() {
-                s.sub_gram.push(s.gram[a * m + b]);
-            }
-        }
-        let mut sub_w = [0.0f64; MAX_INFLUENCES];
-        simplex_qp(&s.sub_gram, &s.sub_rhs, keep, &mut sub_w[..keep], Start::Vertex);
-        for (slot, &a) in order.iter().enumerate() {
-            chosen[slot] = a;
-            chosen_w[slot] = sub_w[slot];
+        chosen[..keep].copy_from_slice(&all[..keep]);
+        chosen[..keep].sort_unstable();
+        let kept_err;
+        (chosen_w, kept_err) = subset_solve(s, m, c, &chosen[..keep]);
+        let weakest = (0..keep).min_by(|&a, &b| chosen_w[a].total_cmp(&chosen_w[b])).expect("keep >= 1");
+        let mut exchanged = chosen;
+        exchanged[weakest] = all[keep];
+        exchanged[..keep].sort_unstable();
+        let (exchanged_w, exchanged_err) = subset_solve(s, m, c, &exchanged[..keep]);
+        if exchanged_err < kept_err {
+            (chosen, chosen_w, err) = (exchanged, exchanged_w, exchanged_err);
+        } else {
+            err = kept_err;
         }
         used = keep;
     } else {
@@ -285,16 +289,9 @@ fn solve_vertex(
             }
         }
         used = slot;
+        err = subset_error(s, m, c, &chosen[..used], &chosen_w[..used]);
     }
 
-    // Residual from the normal equations: |Aw − v|² = wᵀGw − 2hᵀw + c.
-    let mut err = c;
-    for a in 0..used {
-        err -= 2.0 * chosen_w[a] * s.rhs[chosen[a]];
-        for b in 0..used {
-            err += chosen_w[a] * chosen_w[b] * s.gram[chosen[a] * m + chosen[b]];
-        }
-    }
     let mut out = Influences::default();
     let mut sum = 0.0;
     for slot in 0..used {
@@ -313,10 +310,108 @@ fn solve_vertex(
     err.max(0.0)
 }
 
+/// The simplex QP restricted to the candidate slots `subset` (sorted), from the best single
+/// bone; returns the weights (in `subset`'s order) and the vertex's error with them.
+fn subset_solve(s: &mut Scratch, m: usize, c: f64, subset: &[usize]) -> ([f64; MAX_INFLUENCES], f64) {
+    s.sub_gram.clear();
+    s.sub_rhs.clear();
+    for &a in subset {
+        s.sub_rhs.push(s.rhs[a]);
+        for &b in subset {
+            s.sub_gram.push(s.gram[a * m + b]);
+        }
+    }
+    let mut w = [0.0f64; MAX_INFLUENCES];
+    simplex_qp(&s.sub_gram, &s.sub_rhs, subset.len(), &mut w[..subset.len()], Start::Vertex);
+    let err = subset_error(s, m, c, subset, &w[..subset.len()]);
+    (w, err)
+}
+
+/// Residual from the normal equations, |Aw − v|² = wᵀGw − 2hᵀw + c, for weights `w` on the
+/// candidate slots `subset`.
+fn subset_error(s: &Scratch, m: usize, c: f64, subset: &[usize], w: &[f64]) -> f64 {
+    let mut err = c;
+    for (a, &sa) in subset.iter().enumerate() {
+        err -= 2.0 * w[a] * s.rhs[sa];
+        for (b, &sb) in subset.iter().enumerate() {
+            err += w[a] * w[b] * s.gram[sa * m + sb];
+        }
+    }
+    err
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
     use glam::DQuat;
+
+    /// Σ_t |Σ_j w_j x_tj − v_t|² for vertex `i` with weights `w` on `bones`.
+    fn vertex_error(seq: &Sequence, world: &[Rigid], k: usize, i: usize, bones: &[usize], w: &[f64]) -> f64 {
+        (0..seq.frame_count)
+            .map(|t| {
+                let x: DVec3 = bones.iter().zip(w).map(|(&b, &wb)| wb * world[t * k + b].apply(seq.rest[i])).sum();
+                (x - seq.pos(t, i)).length_squared()
+            })
+            .sum()
+    }
+
+    #[test]
+    fn the_top_four_cut_is_no_worse_than_keeping_the_largest_weights() {
+        // Every bone is a candidate (K ≤ --candidates), and the motions are unrelated to the
+        // cylinder's, so the full QP spreads most vertices over more than four bones.
+        let (rest, frames) = crate::solver::synthetic::bending_cylinder(2, 9);
+        let seq = Sequence::new(&rest, &frames).unwrap();
+        let k = 8;
+        let mut rng = crate::network::data::Rng::new(3);
+        let world: Vec<Rigid> = (0..seq.frame_count * k)
+            .map(|_| {
+                Rigid::from_quat_trans(
+                    DQuat::from_axis_angle(rng.unit_vector(), rng.range(0.0, 0.6)),
+                    0.3 * rng.unit_vector(),
+                )
+            })
+            .collect();
+        let cfg = SolverConfig::default();
+        let mut influences = vec![Influences::one_hot(0); seq.vertices];
+        let errors = update(&seq, &world, k, &cfg, &mut influences);
+        let mut improved = 0;
+        for i in 0..seq.vertices {
+            // The plain rule, written out: the QP over all bones, its four largest weights,
+            // the QP again on those.
+            let all: Vec<usize> = (0..k).collect();
+            let x = |t: usize, b: usize| world[t * k + b].apply(seq.rest[i]);
+            let gram: Vec<f64> = (0..k * k)
+                .map(|e| (0..seq.frame_count).map(|t| x(t, e / k).dot(x(t, e % k))).sum())
+                .collect();
+            let rhs: Vec<f64> = all
+                .iter()
+                .map(|&b| (0..seq.frame_count).map(|t| x(t, b).dot(seq.pos(t, i))).sum())
+                .collect();
+            let mut w = vec![0.0; k];
+            simplex_qp(&gram, &rhs, k, &mut w, Start::Vertex);
+            let mut order = all.clone();
+            order.sort_by(|&a, &b| w[b].total_cmp(&w[a]).then(a.cmp(&b)));
+            let mut largest = order[..MAX_INFLUENCES].to_vec();
+            largest.sort_unstable();
+            let sub_gram: Vec<f64> = largest
+                .iter()
+                .flat_map(|&a| largest.iter().map(move |&b| (a, b)))
+                .map(|(a, b)| gram[a * k + b])
+                .collect();
+            let sub_rhs: Vec<f64> = largest.iter().map(|&a| rhs[a]).collect();
+            let mut sub_w = vec![0.0; MAX_INFLUENCES];
+            simplex_qp(&sub_gram, &sub_rhs, MAX_INFLUENCES, &mut sub_w, Start::Vertex);
+            let plain = vertex_error(&seq, &world, k, i, &largest, &sub_w);
+            // The weight step's own answer, and the error it reports for it.
+            let (bones, weights): (Vec<usize>, Vec<f64>) = influences[i].iter().map(|(b, w)| (b as usize, w)).unzip();
+            let got = vertex_error(&seq, &world, k, i, &bones, &weights);
+            let tol = 1e-9 * (1.0 + plain);
+            assert!((got - errors[i]).abs() < tol, "vertex {i}: reported {} for {got}", errors[i]);
+            assert!(got <= plain + tol, "vertex {i}: {got} above the plain rule's {plain}");
+            improved += (got < plain - tol) as usize;
+        }
+        assert!(improved > 0, "the exchange never found a better set");
+    }
 
     #[test]
     fn cross_terms_from_the_block_product_are_the_per_frame_sums() {
