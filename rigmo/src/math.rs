@@ -231,12 +231,7 @@ impl ProcrustesSums {
 /// the largest eigenvalue is (nearly) repeated, so that the adjugate loses the direction,
 /// the Jacobi decomposition decides.
 pub fn horn_rotation(s: &[[f64; 3]; 3]) -> DQuat {
-    let n = horn_matrix(s);
-    let q = largest_eigenvector_by_polynomial(&n, s).unwrap_or_else(|| {
-        let (_vals, vecs) = symmetric_eigen::<4>(n);
-        [vecs[0][0], vecs[1][0], vecs[2][0], vecs[3][0]]
-    });
-    unit_quaternion(q)
+    largest_eigenvector_by_polynomial(&horn_matrix(s), s).map_or_else(|| horn_rotation_by_jacobi(s), unit_quaternion)
 }
 
 /// Horn's N: for a unit quaternion q (w, x, y, z order), qᵀ N q = tr(R(q) S).
@@ -352,8 +347,8 @@ fn det4(a: &[[f64; 4]; 4]) -> f64 {
         + top(2, 3) * bottom(0, 1)
 }
 
-/// [`horn_rotation`] by the full Jacobi decomposition of N alone: the reference the fast
-/// path is tested and benchmarked against.
+/// [`horn_rotation`] by the full Jacobi decomposition of N alone: its fallback, and the
+/// reference the fast path is tested and benchmarked against.
 pub fn horn_rotation_by_jacobi(s: &[[f64; 3]; 3]) -> DQuat {
     let (_vals, vecs) = symmetric_eigen::<4>(horn_matrix(s));
     unit_quaternion([vecs[0][0], vecs[1][0], vecs[2][0], vecs[3][0]])

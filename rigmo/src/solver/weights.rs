@@ -345,16 +345,6 @@ mod tests {
     use super::*;
     use glam::DQuat;
 
-    /// Σ_t |Σ_j w_j x_tj − v_t|² for vertex `i` with weights `w` on `bones`.
-    fn vertex_error(seq: &Sequence, world: &[Rigid], k: usize, i: usize, bones: &[usize], w: &[f64]) -> f64 {
-        (0..seq.frame_count)
-            .map(|t| {
-                let x: DVec3 = bones.iter().zip(w).map(|(&b, &wb)| wb * world[t * k + b].apply(seq.rest[i])).sum();
-                (x - seq.pos(t, i)).length_squared()
-            })
-            .sum()
-    }
-
     #[test]
     fn the_top_four_cut_is_no_worse_than_keeping_the_largest_weights() {
         // Every bone is a candidate (K ≤ --candidates), and the motions are unrelated to the
@@ -374,7 +364,7 @@ mod tests {
         let cfg = SolverConfig::default();
         let mut influences = vec![Influences::one_hot(0); seq.vertices];
         let errors = update(&seq, &world, k, &cfg, &mut influences);
-        let mut improved = 0;
+        let mut plain_rule = Vec::with_capacity(seq.vertices);
         for i in 0..seq.vertices {
             // The plain rule, written out: the QP over all bones, its four largest weights,
             // the QP again on those.
@@ -401,14 +391,32 @@ mod tests {
             let sub_rhs: Vec<f64> = largest.iter().map(|&a| rhs[a]).collect();
             let mut sub_w = vec![0.0; MAX_INFLUENCES];
             simplex_qp(&sub_gram, &sub_rhs, MAX_INFLUENCES, &mut sub_w, Start::Vertex);
-            let plain = vertex_error(&seq, &world, k, i, &largest, &sub_w);
-            // The weight step's own answer, and the error it reports for it.
-            let (bones, weights): (Vec<usize>, Vec<f64>) = influences[i].iter().map(|(b, w)| (b as usize, w)).unzip();
-            let got = vertex_error(&seq, &world, k, i, &bones, &weights);
-            let tol = 1e-9 * (1.0 + plain);
-            assert!((got - errors[i]).abs() < tol, "vertex {i}: reported {} for {got}", errors[i]);
-            assert!(got <= plain + tol, "vertex {i}: {got} above the plain rule's {plain}");
-            improved += (got < plain - tol) as usize;
+            let mut inf = Influences::default();
+            for (slot, (&b, &w)) in largest.iter().zip(&sub_w).enumerate() {
+                inf.bones[slot] = b as u32;
+                inf.weights[slot] = w;
+            }
+            plain_rule.push(inf);
+        }
+        // The weight step's own answer, the error it reports for it, and the plain rule's.
+        let got = crate::solver::transforms::vertex_errors(&seq, &influences, &world, k);
+        let plain = crate::solver::transforms::vertex_errors(&seq, &plain_rule, &world, k);
+        let mut improved = 0;
+        for i in 0..seq.vertices {
+            let tol = 1e-9 * (1.0 + plain[i]);
+            assert!(
+                (got[i] - errors[i]).abs() < tol,
+                "vertex {i}: reported {} for {}",
+                errors[i],
+                got[i]
+            );
+            assert!(
+                got[i] <= plain[i] + tol,
+                "vertex {i}: {} above the plain rule's {}",
+                got[i],
+                plain[i]
+            );
+            improved += (got[i] < plain[i] - tol) as usize;
         }
         assert!(improved > 0, "the exchange never found a better set");
     }
