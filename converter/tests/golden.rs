@@ -180,7 +180,7 @@ fn the_network_rig_is_what_its_file_carries() -> anyhow::Result<()> {
     for weights in [WeightEncoding::U16, WeightEncoding::U8] {
         let opts = ConvertOptions {
             solver: rigmo::SolverConfig {
-                iterations: 0,
+                iterations: rigmo::Iterations::Fixed(0),
                 ..Default::default()
             },
             weights,

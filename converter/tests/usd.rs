@@ -161,7 +161,7 @@ fn usd_and_gltf_reproduce_the_same_rig() -> anyhow::Result<()> {
     let opts = ConvertOptions {
         solver: rigmo::SolverConfig {
             bones: 12,
-            iterations: 4,
+            iterations: rigmo::Iterations::Fixed(4),
             restarts: 1,
             ..Default::default()
         },

@@ -15,7 +15,7 @@ fuzz_target!(|data: &[u8]| {
     let anim = AnimatedMesh { frames: cache.frames, triangles: mesh.triangles, vertices: cache.points, fps: 30.0, source: SourceInfo::default() };
     let mut opts = ConvertOptions::default();
     opts.solver.bones = 4;
-    opts.solver.iterations = 3;
+    opts.solver.iterations = rigmo::Iterations::Fixed(3);
     if let Ok(c) = convert(&anim, &opts, &mut |_| {}) {
         let _ = rigmo_converter::writers::gltf::write_glb(&anim, &c.rest, &c.rig, &Default::default());
     }

@@ -13,7 +13,7 @@ fn kernels(c: &mut Criterion) {
     let seq = Sequence::new(&rest, &frames).unwrap();
     let cfg = SolverConfig {
         bones: 16,
-        iterations: 2,
+        iterations: rigmo::Iterations::Fixed(2),
         restarts: 1,
         ..Default::default()
     };

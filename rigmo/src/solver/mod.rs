@@ -29,8 +29,9 @@ pub struct SolverConfig {
     pub bones: usize,
     /// Influences per vertex (1..=4).
     pub max_influences: usize,
-    /// Upper bound on weight/transform alternations.
-    pub iterations: usize,
+    /// Upper bound on weight/transform alternations: a number, or `auto` (the default),
+    /// which sizes it to the sequence ([`Iterations::limit`]).
+    pub iterations: Iterations,
     /// A stall is E_RMS improving by less than this fraction for `patience` iterations;
     /// the solve stops at one, after moving a bone if that still helps (see `alternate`).
     pub tolerance: f64,
@@ -55,11 +56,7 @@ impl Default for SolverConfig {
         SolverConfig {
             bones: 32,
             max_influences: 4,
-            // The alternation, with its bone swaps, still gains at 60: 100 lowered E_RMS
-            // against 60 on 10 of 11 non-exact sequences measured and matched it on the
-            // 11th (by 10% in geometric mean, 28% on fox_run) for 1.44× the time. The
-            // tolerance ends the solve sooner where it has converged.
-            iterations: 100,
+            iterations: Iterations::Auto,
             tolerance: 1e-3,
             patience: 3,
             seed: 0,
@@ -71,6 +68,87 @@ impl Default for SolverConfig {
             sample_frames: 24,
             restarts: 3,
             pilot_iterations: 5,
+        }
+    }
+}
+
+/// The solver's upper bound on alternations.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Iterations {
+    /// As many as fit [`AUTO_ITERATION_WORK`] vertex-frame-iterations, within
+    /// [`AUTO_ITERATIONS_MIN`]..=[`AUTO_ITERATIONS_MAX`].
+    Auto,
+    Fixed(usize),
+}
+
+/// The work `Iterations::Auto` spends, in vertices × frames × iterations. An iteration
+/// costs about 50-90 ns per vertex-frame on the 2-core development machine (K = 32), so
+/// this caps an automatic solve at roughly 15-25 s there, whatever the mesh. The
+/// alternation keeps gaining long after 100 iterations where its bone swaps still pay:
+/// against a fixed 100, `--iterations 400` lowered E_RMS by 11% in geometric mean over 11
+/// non-exact shared sequences and a 10,000-vertex soft body (fox_walk by 36%, morphsphere
+/// by 32%), for 1.8× the time; the tolerance still ends converged solves early
+/// (session-10 note on issue 6).
+pub const AUTO_ITERATION_WORK: f64 = 3e8;
+/// Fewest iterations `auto` allows: the fixed default before it, which large sequences keep.
+pub const AUTO_ITERATIONS_MIN: usize = 100;
+/// Most iterations `auto` allows, so that tiny sequences end in bounded time too.
+pub const AUTO_ITERATIONS_MAX: usize = 1000;
+
+impl Iterations {
+    /// The bound for a sequence of `vertices` × `frames`.
+    pub fn limit(self, vertices: usize, frames: usize) -> usize {
+        match self {
+            Iterations::Fixed(n) => n,
+            Iterations::Auto => {
+                let work = (vertices.max(1) as f64) * (frames.max(1) as f64);
+                ((AUTO_ITERATION_WORK / work).floor() as usize).clamp(AUTO_ITERATIONS_MIN, AUTO_ITERATIONS_MAX)
+            }
+        }
+    }
+}
+
+impl std::fmt::Display for Iterations {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Iterations::Auto => f.write_str("auto"),
+            Iterations::Fixed(n) => write!(f, "{n}"),
+        }
+    }
+}
+
+impl std::str::FromStr for Iterations {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s.eq_ignore_ascii_case("auto") {
+            return Ok(Iterations::Auto);
+        }
+        s.parse::<usize>()
+            .map(Iterations::Fixed)
+            .map_err(|_| format!("expected a non-negative integer or \"auto\", found {s:?}"))
+    }
+}
+
+impl Serialize for Iterations {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Iterations::Auto => serializer.serialize_str("auto"),
+            Iterations::Fixed(n) => serializer.serialize_u64(*n as u64),
+        }
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for Iterations {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        #[derive(serde::Deserialize)]
+        #[serde(untagged)]
+        enum Raw {
+            Count(u64),
+            Word(String),
+        }
+        match Raw::deserialize(deserializer)? {
+            Raw::Count(n) => Ok(Iterations::Fixed(n as usize)),
+            Raw::Word(w) => w.parse().map_err(serde::de::Error::custom),
         }
     }
 }
@@ -125,6 +203,8 @@ pub struct SolveReport {
     /// alternation, and the least useful one, moved when the solve stalled.
     pub bones_reseeded: usize,
     pub iterations: usize,
+    /// The bound `iterations` was held to (`SolverConfig::iterations` for this sequence).
+    pub iteration_limit: usize,
     /// E_RMS after initialisation and after each iteration.
     pub e_rms_history: Vec<f64>,
 }
@@ -235,13 +315,14 @@ pub fn solve_with_proposal(
 
     let report = SolveReport {
         bones_requested: cfg.bones,
+        iteration_limit: cfg.iterations.limit(seq.vertices, seq.frame_count),
         ..Default::default()
     };
     // 1. Motion-aware clustering into at most K rigid parts, from a few split seeds, and the
     //    proposal; each start runs a short pilot and the best one goes on.
     let restarts = cfg.restarts.max(1);
     let pilot = if restarts + proposal.is_some() as usize > 1 {
-        cfg.pilot_iterations.min(cfg.iterations)
+        cfg.pilot_iterations.min(cfg.iterations.limit(n, t_count))
     } else {
         0
     };
@@ -268,7 +349,7 @@ pub fn solve_with_proposal(
         }
     }
     let mut state = successive_halving(seq, cfg, starts, diag, progress);
-    let left = cfg.iterations.saturating_sub(state.iterations_done);
+    let left = cfg.iterations.limit(n, t_count).saturating_sub(state.iterations_done);
     alternate(seq, cfg, &mut state, left, true, diag, progress);
     Ok(finish(seq, state, report, k_req, diag))
 }
@@ -298,7 +379,8 @@ fn successive_halving(seq: &Sequence, cfg: &SolverConfig, mut starts: Vec<State>
             return starts.pop().expect("one start");
         }
         for state in starts.iter_mut() {
-            let more = ((HALVING_GROWTH - 1) * state.iterations_done).min(cfg.iterations.saturating_sub(state.iterations_done));
+            let limit = cfg.iterations.limit(seq.vertices, seq.frame_count);
+            let more = ((HALVING_GROWTH - 1) * state.iterations_done).min(limit.saturating_sub(state.iterations_done));
             alternate(seq, cfg, state, more, false, diag, progress);
         }
     }
@@ -467,9 +549,10 @@ fn partition_start(
 fn refine_from(seq: &Sequence, cfg: &SolverConfig, mut state: State, progress: &mut dyn FnMut(Progress)) -> (Rig, SolveReport) {
     let diag = seq.diagonal();
     let k = state.k;
-    alternate(seq, cfg, &mut state, cfg.iterations, true, diag, progress);
+    alternate(seq, cfg, &mut state, cfg.iterations.limit(seq.vertices, seq.frame_count), true, diag, progress);
     let report = SolveReport {
         bones_requested: cfg.bones,
+        iteration_limit: cfg.iterations.limit(seq.vertices, seq.frame_count),
         ..Default::default()
     };
     finish(seq, state, report, k, diag)
@@ -574,6 +657,7 @@ fn alternate(
     progress: &mut dyn FnMut(Progress),
 ) {
     let (n, t_count, k) = (seq.vertices, seq.frame_count, state.k);
+    let limit = cfg.iterations.limit(n, t_count);
     let mut influences = state.influences.clone();
     let mut world = state.world.clone();
     let mut e_rms = crate::metrics::e_rms_from_sum(state.err, n, t_count, diag);
@@ -592,7 +676,7 @@ fn alternate(
         // Weights: per-vertex simplex least squares over candidate bones.
         let vertex_err = weights::update(seq, &world, k, cfg, &mut influences);
         // Bones nobody uses any more are moved to where the fit is worst.
-        let may_reseed = iteration + 3 < cfg.iterations;
+        let may_reseed = iteration + 3 < limit;
         let reseeded = if may_reseed {
             reseed_dead_bones(seq, &mut influences, &mut world, k, &vertex_err, diag)
         } else {
@@ -607,7 +691,7 @@ fn alternate(
         done += 1;
         progress(Progress::Iteration {
             iteration: state.iterations_done,
-            of: cfg.iterations,
+            of: limit,
             e_rms: next,
         });
         if err < state.err {

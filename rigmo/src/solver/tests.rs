@@ -115,7 +115,7 @@ fn a_poor_partition_is_refined_by_the_motion() {
     let seq = Sequence::new(&rest, &frames).unwrap();
     let cfg = SolverConfig {
         bones: 3,
-        iterations: 0,
+        iterations: Iterations::Fixed(0),
         ..Default::default()
     };
     // Three parts cut across the cylinder's length at the wrong places (a third of the
@@ -143,7 +143,7 @@ fn a_poor_partition_is_refined_by_the_motion() {
         &seq,
         &SolverConfig {
             bones: 3,
-            iterations: 0,
+            iterations: Iterations::Fixed(0),
             ..Default::default()
         },
         halves,
@@ -231,7 +231,7 @@ fn quantize_rig_refits_the_transforms_to_the_rounded_weights() {
     let seq = Sequence::new(&rest, &frames).unwrap();
     let cfg = SolverConfig {
         bones: 4,
-        iterations: 5,
+        iterations: Iterations::Fixed(5),
         ..Default::default()
     };
     let (rig, _) = solve(&seq, &cfg, &mut quiet).unwrap();
@@ -267,7 +267,7 @@ fn quantize_rig_drops_bones_whose_weights_all_round_to_zero() {
     let seq = Sequence::new(&rest, &frames).unwrap();
     let cfg = SolverConfig {
         bones: 3,
-        iterations: 5,
+        iterations: Iterations::Fixed(5),
         ..Default::default()
     };
     let (rig, _) = solve(&seq, &cfg, &mut quiet).unwrap();
@@ -323,7 +323,7 @@ fn weights_over_more_bones_than_requested_keep_the_heaviest() {
         .collect();
     let cfg = SolverConfig {
         bones: 3,
-        iterations: 10,
+        iterations: Iterations::Fixed(10),
         ..Default::default()
     };
     let (rig, report) = solve_from_influences(&seq, &cfg, influences.clone(), 8, &mut quiet).unwrap();
@@ -429,18 +429,20 @@ fn solves_that_stall_early_are_no_worse_with_swaps() {
     let cfg = SolverConfig {
         bones: 3,
         restarts: 1,
+        iterations: Iterations::Fixed(100),
         ..Default::default()
     };
+    let iterations = cfg.iterations.limit(seq.vertices, seq.frame_count);
     let samples = sample_frames(seq.frame_count, cfg.sample_frames);
     let labels = init::cluster(&seq, &samples, cfg.bones, cfg.seed, &mut quiet);
     let run = |swaps: bool| {
         let mut state = State::from_labels(&seq, &labels, seq.diagonal());
-        alternate(&seq, &cfg, &mut state, cfg.iterations, swaps, seq.diagonal(), &mut quiet);
+        alternate(&seq, &cfg, &mut state, iterations, swaps, seq.diagonal(), &mut quiet);
         state
     };
     let (plain, swapped) = (run(false), run(true));
     assert!(swapped.err <= plain.err, "{} > {}", swapped.err, plain.err);
-    assert!(plain.iterations_done < cfg.iterations, "the plain solve stalls early");
+    assert!(plain.iterations_done < iterations, "the plain solve stalls early");
     assert!(swapped.iterations_done > plain.iterations_done, "swaps go on after the stall");
     assert!(swapped.reseeded > plain.reseeded, "swaps are counted");
 }
@@ -457,16 +459,18 @@ fn a_swap_that_does_not_pay_resumes_the_descent_from_the_best_rig() {
     let cfg = SolverConfig {
         bones: 3,
         tolerance: 0.002,
+        iterations: Iterations::Fixed(100),
         ..Default::default()
     };
+    let limit = cfg.iterations.limit(seq.vertices, seq.frame_count);
     let diag = seq.diagonal();
     let run = |swaps: bool, iterations: usize| {
         let mut state = State::from_labels(&seq, &labels, diag);
         alternate(&seq, &cfg, &mut state, iterations, swaps, diag, &mut quiet);
         state
     };
-    let (plain, swapped) = (run(false, cfg.iterations), run(true, cfg.iterations));
-    assert_eq!(plain.iterations_done, cfg.iterations, "the plain descent does not stall");
+    let (plain, swapped) = (run(false, limit), run(true, limit));
+    assert_eq!(plain.iterations_done, limit, "the plain descent does not stall");
     let rises: Vec<usize> = swapped
         .history
         .windows(2)
