@@ -170,6 +170,29 @@ mod tests {
         std::fs::write(&p, "formats = [\"fbx\"]\n").unwrap();
         let e = Settings::load(&p).unwrap_err().to_string();
         assert!(e.contains("fbx"), "{e}");
+        std::fs::write(&p, "[solver]\niterations = \"many\"\n").unwrap();
+        let e = Settings::load(&p).unwrap_err().to_string();
+        assert!(e.contains("many"), "{e}");
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    #[test]
+    fn iterations_read_as_a_number_or_auto_in_toml_and_json() {
+        let dir = std::env::temp_dir().join(format!("rigmo-settings-iter-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let cases = [
+            ("a.toml", "[solver]\niterations = 250\n", rigmo::Iterations::Fixed(250)),
+            ("b.toml", "[solver]\niterations = \"auto\"\n", rigmo::Iterations::Auto),
+            ("c.json", r#"{"solver": {"iterations": 0}}"#, rigmo::Iterations::Fixed(0)),
+            ("d.json", r#"{"solver": {"iterations": "auto"}}"#, rigmo::Iterations::Auto),
+        ];
+        for (name, text, expected) in cases {
+            let p = dir.join(name);
+            std::fs::write(&p, text).unwrap();
+            let s = Settings::load(&p).unwrap();
+            assert_eq!(s.solver.iterations, expected, "{name}");
+            assert_eq!(toml::from_str::<Settings>(&s.to_toml()).unwrap(), s, "{name} prints and reads back");
+        }
         std::fs::remove_dir_all(&dir).unwrap();
     }
 }

@@ -549,7 +549,15 @@ fn partition_start(
 fn refine_from(seq: &Sequence, cfg: &SolverConfig, mut state: State, progress: &mut dyn FnMut(Progress)) -> (Rig, SolveReport) {
     let diag = seq.diagonal();
     let k = state.k;
-    alternate(seq, cfg, &mut state, cfg.iterations.limit(seq.vertices, seq.frame_count), true, diag, progress);
+    alternate(
+        seq,
+        cfg,
+        &mut state,
+        cfg.iterations.limit(seq.vertices, seq.frame_count),
+        true,
+        diag,
+        progress,
+    );
     let report = SolveReport {
         bones_requested: cfg.bones,
         iteration_limit: cfg.iterations.limit(seq.vertices, seq.frame_count),

@@ -508,3 +508,19 @@ fn a_swap_that_does_not_pay_resumes_the_descent_from_the_best_rig() {
     );
     assert!(swapped.err < plain.err, "and the solve ends better than the plain descent");
 }
+
+#[test]
+fn automatic_iterations_shrink_with_the_sequence_within_their_bounds() {
+    let auto = Iterations::Auto;
+    assert_eq!(auto.limit(100, 10), AUTO_ITERATIONS_MAX, "a tiny sequence gets the most");
+    assert_eq!(auto.limit(40_000, 120), AUTO_ITERATIONS_MIN, "a large one the fewest");
+    assert_eq!(auto.limit(0, 0), AUTO_ITERATIONS_MAX, "no division by zero");
+    let mid = auto.limit(10_000, 80);
+    assert_eq!(mid, (AUTO_ITERATION_WORK / 800_000.0) as usize);
+    assert!(auto.limit(10_000, 160) < mid, "more frames, fewer iterations");
+    assert_eq!(Iterations::Fixed(7).limit(40_000, 120), 7, "a number is a number");
+    assert_eq!("auto".parse::<Iterations>(), Ok(Iterations::Auto));
+    assert_eq!("12".parse::<Iterations>(), Ok(Iterations::Fixed(12)));
+    assert!("-1".parse::<Iterations>().is_err());
+    assert_eq!(Iterations::Auto.to_string(), "auto");
+}
