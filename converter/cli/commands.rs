@@ -165,7 +165,7 @@ pub struct SettingsArgs {
     /// Influences per vertex (1-4). [default: 4]
     #[arg(long)]
     pub max_influences: Option<usize>,
-    /// Maximum solver iterations, or auto: as many as 3e8 vertex-frame-iterations allow, from 100 to 1000 (1000 for a 300,000-vertex-frame sequence, 100 from 3,000,000 up, about 15-25 s of solving on 2 cores at most). The solve stops earlier where moving bones has stopped paying (see --tolerance). [default: auto]
+    /// Maximum solver iterations, or auto: as many as 3e8 vertex-frame-iterations allow, from 100 to 1000 (1000 for a 300,000-vertex-frame sequence, 100 from 3,000,000 up; at most about 14-26 s of solving on 2 cores). The solve stops earlier where moving bones has stopped paying (see --tolerance). [default: auto]
     #[arg(long, value_name = "N|auto")]
     pub iterations: Option<rigmo::Iterations>,
     /// When the solve stops: at a stall, E_RMS improving by less than this fraction for --patience iterations. Before that, a stall at 10× this moves the least useful bone to the worst-fit region and the solve goes on (with 8 or more iterations left); each move that does not beat the pace of the descent before it sends the solve back to its best rig and divides the stall level by √10, so a third such move ends it. [default: 0.001]

@@ -46,6 +46,10 @@ fn converts_to_every_output_kind_and_reports() {
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("r.json")).unwrap()).unwrap();
     assert_eq!(report["input"]["vertices"], 160);
     assert!(report["metrics"]["e_rms"].as_f64().unwrap() < 0.05);
+    // 160 vertices × 62 frames is small: `--iterations auto` allows the most.
+    assert_eq!(report["settings"]["solver"]["iterations"], "auto");
+    assert_eq!(report["solver"]["iteration_limit"], rigmo::solver::AUTO_ITERATIONS_MAX);
+    assert!(report["solver"]["iterations"].as_u64().unwrap() <= rigmo::solver::AUTO_ITERATIONS_MAX as u64);
     // The reconstruction caches read back as what the rig produces.
     let back = rigmo().args(["inspect", d.join("frames").to_str().unwrap()]).output().unwrap();
     assert!(back.status.success());

@@ -81,14 +81,17 @@ pub enum Iterations {
     Fixed(usize),
 }
 
-/// The work `Iterations::Auto` spends, in vertices × frames × iterations. An iteration
-/// costs about 50-90 ns per vertex-frame on the 2-core development machine (K = 32), so
-/// this caps an automatic solve at roughly 15-25 s there, whatever the mesh. The
-/// alternation keeps gaining long after 100 iterations where its bone swaps still pay:
-/// against a fixed 100, `--iterations 400` lowered E_RMS by 11% in geometric mean over 11
-/// non-exact shared sequences and a 10,000-vertex soft body (fox_walk by 36%, morphsphere
-/// by 32%), for 1.8× the time; the tolerance still ends converged solves early
-/// (session-10 note on issue 6).
+/// The work `Iterations::Auto` spends, in vertices × frames × iterations. A solve costs
+/// 47-86 ns per vertex-frame-iteration on the 2-core development machine (K = 32,
+/// measured on the shared sequences and 10,000- and 40,000-vertex synthetic ones), so this
+/// caps an automatic solve at roughly 14-26 s there, whatever the mesh (morphsphere's 740
+/// iterations took 14 s). The alternation keeps gaining long after 100 iterations where
+/// its bone swaps still pay: against a fixed 100, this lowered E_RMS by 12% in geometric
+/// mean over 11 non-exact shared sequences and a 10,000-vertex soft body (fox_walk by
+/// 40%, morphsphere by 47%) for 1.97× the time, and raised it on none: a longer solve
+/// follows the same descent until the last iterations of the shorter one (which stop
+/// re-seeding and swapping), and the best rig is kept. The tolerance still ends
+/// converged solves early (session-10 note on issue 6).
 pub const AUTO_ITERATION_WORK: f64 = 3e8;
 /// Fewest iterations `auto` allows: the fixed default before it, which large sequences keep.
 pub const AUTO_ITERATIONS_MIN: usize = 100;
