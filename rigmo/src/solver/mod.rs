@@ -316,16 +316,17 @@ pub fn solve_with_proposal(
     let diag = seq.diagonal();
     let samples = sample_frames(t_count, cfg.sample_frames);
 
+    let limit = cfg.iterations.limit(n, t_count);
     let report = SolveReport {
         bones_requested: cfg.bones,
-        iteration_limit: cfg.iterations.limit(seq.vertices, seq.frame_count),
+        iteration_limit: limit,
         ..Default::default()
     };
     // 1. Motion-aware clustering into at most K rigid parts, from a few split seeds, and the
     //    proposal; each start runs a short pilot and the best one goes on.
     let restarts = cfg.restarts.max(1);
     let pilot = if restarts + proposal.is_some() as usize > 1 {
-        cfg.pilot_iterations.min(cfg.iterations.limit(n, t_count))
+        cfg.pilot_iterations.min(limit)
     } else {
         0
     };
@@ -352,7 +353,7 @@ pub fn solve_with_proposal(
         }
     }
     let mut state = successive_halving(seq, cfg, starts, diag, progress);
-    let left = cfg.iterations.limit(n, t_count).saturating_sub(state.iterations_done);
+    let left = limit.saturating_sub(state.iterations_done);
     alternate(seq, cfg, &mut state, left, true, diag, progress);
     Ok(finish(seq, state, report, k_req, diag))
 }
@@ -370,6 +371,7 @@ const HALVING_GROWTH: usize = 4;
 /// over the same 28 solves (growth 2) it picked a better final rig in 12 (by up to 38%) and
 /// a worse one in 3 (by up to 6%).
 fn successive_halving(seq: &Sequence, cfg: &SolverConfig, mut starts: Vec<State>, diag: f64, progress: &mut dyn FnMut(Progress)) -> State {
+    let limit = cfg.iterations.limit(seq.vertices, seq.frame_count);
     loop {
         let mut order: Vec<usize> = (0..starts.len()).collect();
         order.sort_by(|&a, &b| starts[a].err.total_cmp(&starts[b].err).then(a.cmp(&b)));
@@ -382,7 +384,6 @@ fn successive_halving(seq: &Sequence, cfg: &SolverConfig, mut starts: Vec<State>
             return starts.pop().expect("one start");
         }
         for state in starts.iter_mut() {
-            let limit = cfg.iterations.limit(seq.vertices, seq.frame_count);
             let more = ((HALVING_GROWTH - 1) * state.iterations_done).min(limit.saturating_sub(state.iterations_done));
             alternate(seq, cfg, state, more, false, diag, progress);
         }
@@ -552,18 +553,11 @@ fn partition_start(
 fn refine_from(seq: &Sequence, cfg: &SolverConfig, mut state: State, progress: &mut dyn FnMut(Progress)) -> (Rig, SolveReport) {
     let diag = seq.diagonal();
     let k = state.k;
-    alternate(
-        seq,
-        cfg,
-        &mut state,
-        cfg.iterations.limit(seq.vertices, seq.frame_count),
-        true,
-        diag,
-        progress,
-    );
+    let limit = cfg.iterations.limit(seq.vertices, seq.frame_count);
+    alternate(seq, cfg, &mut state, limit, true, diag, progress);
     let report = SolveReport {
         bones_requested: cfg.bones,
-        iteration_limit: cfg.iterations.limit(seq.vertices, seq.frame_count),
+        iteration_limit: limit,
         ..Default::default()
     };
     finish(seq, state, report, k, diag)
