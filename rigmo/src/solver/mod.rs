@@ -143,16 +143,28 @@ impl Serialize for Iterations {
 
 impl<'de> serde::Deserialize<'de> for Iterations {
     fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
-        #[derive(serde::Deserialize)]
-        #[serde(untagged)]
-        enum Raw {
-            Count(u64),
-            Word(String),
+        // A visitor rather than an untagged enum, so a bad value is named in the error.
+        struct Visitor;
+        impl serde::de::Visitor<'_> for Visitor {
+            type Value = Iterations;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a non-negative integer or \"auto\"")
+            }
+            fn visit_u64<E: serde::de::Error>(self, n: u64) -> Result<Iterations, E> {
+                usize::try_from(n)
+                    .map(Iterations::Fixed)
+                    .map_err(|_| E::custom(format!("{n} iterations is too many")))
+            }
+            fn visit_i64<E: serde::de::Error>(self, n: i64) -> Result<Iterations, E> {
+                u64::try_from(n)
+                    .map_err(|_| E::invalid_value(serde::de::Unexpected::Signed(n), &self))
+                    .and_then(|n| self.visit_u64(n))
+            }
+            fn visit_str<E: serde::de::Error>(self, s: &str) -> Result<Iterations, E> {
+                s.parse().map_err(E::custom)
+            }
         }
-        match Raw::deserialize(deserializer)? {
-            Raw::Count(n) => Ok(Iterations::Fixed(n as usize)),
-            Raw::Word(w) => w.parse().map_err(serde::de::Error::custom),
-        }
+        deserializer.deserialize_any(Visitor)
     }
 }
 
