@@ -87,7 +87,11 @@ pub fn asset_report(
         "settings": reported_settings(settings),
         "bones": {"requested": c.solve.bones_requested, "used": c.solve.bones_used, "pruned": c.solve.bones_pruned, "reseeded": c.solve.bones_reseeded},
         "influences": {"max": c.rig.max_influences_used()},
-        "solver": {"iterations": c.solve.iterations, "iteration_limit": c.solve.iteration_limit, "e_rms_history": c.solve.e_rms_history},
+        "solver": {
+            "iterations": c.solve.iterations, "iteration_limit": c.solve.iteration_limit,
+            "coarse": {"vertices": c.solve.coarse_vertices, "iterations": c.solve.coarse_iterations},
+            "e_rms_history": c.solve.e_rms_history,
+        },
         "metrics": c.metrics,
         "sizes": {"raw_cache_bytes": raw, "outputs": outputs_json},
         "seconds": {"read": seconds.read, "solve": seconds.solve, "metrics": seconds.metrics, "write": seconds.write},

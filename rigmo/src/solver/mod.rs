@@ -6,6 +6,7 @@
 //! Shapes: rest [N], frames [T, N] (i = vertex, t = frame, k = bone). Bone motions
 //! `world` are [T, K]: `world[t*K + k]` maps rest positions to frame t.
 
+pub mod coarse;
 pub mod init;
 pub mod qp;
 pub mod transforms;
@@ -49,6 +50,10 @@ pub struct SolverConfig {
     /// full solve.
     pub restarts: usize,
     pub pilot_iterations: usize,
+    /// Sequences with more than twice this many vertices are searched on this many first
+    /// (farthest point sampling in the rest pose) and the full mesh is refined from that
+    /// rig ([`coarse`]); 0 solves every sequence at full resolution.
+    pub coarse_vertices: usize,
 }
 
 impl Default for SolverConfig {
@@ -68,6 +73,7 @@ impl Default for SolverConfig {
             sample_frames: 24,
             restarts: 3,
             pilot_iterations: 5,
+            coarse_vertices: coarse::DEFAULT_COARSE_VERTICES,
         }
     }
 }
@@ -220,6 +226,10 @@ pub struct SolveReport {
     pub iterations: usize,
     /// The bound `iterations` was held to (`SolverConfig::iterations` for this sequence).
     pub iteration_limit: usize,
+    /// Vertices of the coarse search ([`coarse`]); 0 when the whole solve ran on all of them.
+    pub coarse_vertices: usize,
+    /// Iterations of the coarse search, before the `iterations` on the full mesh.
+    pub coarse_iterations: usize,
     /// E_RMS after initialisation and after each iteration.
     pub e_rms_history: Vec<f64>,
 }
@@ -227,8 +237,17 @@ pub struct SolveReport {
 /// One progress event: which stage and, during the alternation, the current E_RMS.
 #[derive(Clone, Debug)]
 pub enum Progress {
-    Clustering { clusters: usize, target: usize },
-    Iteration { iteration: usize, of: usize, e_rms: f64 },
+    Clustering {
+        clusters: usize,
+        target: usize,
+    },
+    /// `vertices`: how many the iteration ran on (fewer than the mesh's in a coarse search).
+    Iteration {
+        iteration: usize,
+        of: usize,
+        e_rms: f64,
+        vertices: usize,
+    },
 }
 
 /// Borrowed view of a sequence: rest positions and frames as stored by the converter.
@@ -326,14 +345,50 @@ pub fn solve_with_proposal(
     let t_count = seq.frame_count;
     let k_req = cfg.bones.min(n);
     let diag = seq.diagonal();
-    let samples = sample_frames(t_count, cfg.sample_frames);
-
     let limit = cfg.iterations.limit(n, t_count);
     let report = SolveReport {
         bones_requested: cfg.bones,
         iteration_limit: limit,
         ..Default::default()
     };
+    if !coarse::applies(n, cfg.coarse_vertices) {
+        let state = search(seq, cfg, proposal, progress)?;
+        return Ok(finish(seq, state, report, k_req, diag));
+    }
+    // 1-2 on a subsample, then 3 on the full mesh from its bone motions.
+    let sub = coarse::subsample(seq, cfg.coarse_vertices);
+    let sub_seq = sub.sequence();
+    let coarse_state = match proposal {
+        Some(make) => {
+            let mut on_subsample = || -> Result<(Vec<u32>, usize), RigError> {
+                let (labels, k) = make()?;
+                check_labels(seq, &labels, k)?;
+                Ok((sub.picked.iter().map(|&i| labels[i as usize]).collect(), k))
+            };
+            search(&sub_seq, cfg, Some(&mut on_subsample), progress)?
+        }
+        None => search(&sub_seq, cfg, None, progress)?,
+    };
+    let report = SolveReport {
+        coarse_vertices: sub_seq.vertices,
+        coarse_iterations: coarse_state.iterations_done,
+        ..report
+    };
+    let influences = coarse::lift(&coarse_state.influences, &sub.nearest);
+    let mut state = State::start(seq, influences, coarse_state.world, coarse_state.k, diag);
+    alternate(seq, cfg, &mut state, limit, true, diag, progress);
+    Ok(finish(seq, state, report, k_req, diag))
+}
+/// Steps 1-2 of a solve: the starts, their pilots and halving, and the alternation of the
+/// one carried on.
+fn search(seq: &Sequence, cfg: &SolverConfig, proposal: Option<Proposal>, progress: &mut dyn FnMut(Progress)) -> Result<State, RigError> {
+    let n = seq.vertices;
+    let t_count = seq.frame_count;
+    let k_req = cfg.bones.min(n);
+    let diag = seq.diagonal();
+    let samples = sample_frames(t_count, cfg.sample_frames);
+
+    let limit = cfg.iterations.limit(n, t_count);
     // 1. Motion-aware clustering into at most K rigid parts, from a few split seeds, and the
     //    proposal; each start runs a short pilot and the best one goes on.
     let restarts = cfg.restarts.max(1);
@@ -367,7 +422,7 @@ pub fn solve_with_proposal(
     let mut state = successive_halving(seq, cfg, starts, diag, progress);
     let left = limit.saturating_sub(state.iterations_done);
     alternate(seq, cfg, &mut state, left, true, diag, progress);
-    Ok(finish(seq, state, report, k_req, diag))
+    Ok(state)
 }
 
 /// How much longer each round of [`successive_halving`] runs its survivors: to 4× the
@@ -710,6 +765,7 @@ fn alternate(
             iteration: state.iterations_done,
             of: limit,
             e_rms: next,
+            vertices: n,
         });
         if err < state.err {
             state.err = err;

@@ -524,3 +524,114 @@ fn automatic_iterations_shrink_with_the_sequence_within_their_bounds() {
     assert!("-1".parse::<Iterations>().is_err());
     assert_eq!(Iterations::Auto.to_string(), "auto");
 }
+
+#[test]
+fn the_subsample_is_spread_and_knows_each_vertex_nearest_kept_one() {
+    let (rest, frames) = bending_cylinder(4, 5);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let sub = coarse::subsample(&seq, 60);
+    assert_eq!(sub.picked.len(), 60);
+    let mut distinct = sub.picked.clone();
+    distinct.sort_unstable();
+    distinct.dedup();
+    assert_eq!(distinct.len(), 60, "a vertex was picked twice");
+    let sub_seq = sub.sequence();
+    assert_eq!((sub_seq.vertices, sub_seq.frame_count), (60, 5));
+    for t in 0..5 {
+        for (j, &i) in sub.picked.iter().enumerate() {
+            assert_eq!(sub.frames[t * 60 + j], frames[t * rest.len() + i as usize]);
+        }
+    }
+    // Each vertex's recorded kept vertex is a nearest one.
+    for (i, p) in rest.iter().enumerate() {
+        let best = sub.rest.iter().map(|q| p.distance_squared(*q)).fold(f64::INFINITY, f64::min);
+        let own = p.distance_squared(sub.rest[sub.nearest[i] as usize]);
+        assert!(own <= best * (1.0 + 1e-12), "vertex {i}: {own} against {best}");
+    }
+    // Spread: the farthest any vertex is from a kept one is well under the segment length
+    // (1.0) that a clustered pick along x would leave uncovered.
+    let cover = rest
+        .iter()
+        .zip(&sub.nearest)
+        .map(|(p, &j)| p.distance(sub.rest[j as usize]))
+        .fold(0.0, f64::max);
+    assert!(cover < 0.35, "a vertex is {cover} from every kept one");
+    // The same input gives the same subsample.
+    assert_eq!(coarse::subsample(&seq, 60).picked, sub.picked);
+}
+
+#[test]
+fn a_coarse_search_applies_only_to_meshes_over_twice_its_size() {
+    assert!(!coarse::applies(6000, 3000));
+    assert!(coarse::applies(6001, 3000));
+    assert!(!coarse::applies(1_000_000, 0));
+}
+
+#[test]
+fn a_coarse_search_then_the_full_mesh_fits_as_well_as_a_full_search() {
+    let (rest, frames) = bending_cylinder(4, 24);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let final_error = |r: &SolveReport| r.e_rms_history.iter().cloned().fold(f64::INFINITY, f64::min);
+    let full_cfg = SolverConfig {
+        bones: 4,
+        coarse_vertices: 0,
+        ..Default::default()
+    };
+    let coarse_cfg = SolverConfig {
+        coarse_vertices: 120,
+        ..full_cfg.clone()
+    };
+    let (_, full) = solve(&seq, &full_cfg, &mut quiet).unwrap();
+    assert_eq!((full.coarse_vertices, full.coarse_iterations), (0, 0));
+    let mut vertices_seen = Vec::new();
+    let (rig, report) = solve(&seq, &coarse_cfg, &mut |p| {
+        if let Progress::Iteration { vertices, .. } = p {
+            vertices_seen.push(vertices);
+        }
+    })
+    .unwrap();
+    assert_eq!(report.coarse_vertices, 120);
+    assert!(report.coarse_iterations > 0);
+    // The coarse search reports its iterations on the subsample, the refinement on all.
+    assert_eq!(vertices_seen.first(), Some(&120));
+    assert_eq!(vertices_seen.last(), Some(&rest.len()));
+    // The history and the rig are the full mesh's.
+    let e = final_error(&report);
+    assert!((rig_e_rms(&seq, &rig) - e).abs() < 1e-6 * (1.0 + e));
+    assert!(
+        e <= 1.5 * final_error(&full) + 0.05,
+        "coarse-to-fine {e} against full {}",
+        final_error(&full)
+    );
+    // Deterministic whatever the thread count, as the full search is.
+    let run = |threads| {
+        let pool = rayon::ThreadPoolBuilder::new().num_threads(threads).build().unwrap();
+        pool.install(|| solve(&seq, &coarse_cfg, &mut quiet).unwrap().0)
+    };
+    let (a, b) = (run(1), run(2));
+    assert_eq!(a.influences, b.influences);
+    assert_eq!(a.local, b.local);
+}
+
+#[test]
+fn a_coarse_search_takes_the_proposal_on_its_subsample() {
+    let (rest, frames) = bending_cylinder(4, 24);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let cfg = SolverConfig {
+        bones: 4,
+        coarse_vertices: 120,
+        ..Default::default()
+    };
+    let segments: Vec<u32> = rest.iter().map(|p| (p.x.floor() as u32).min(3)).collect();
+    let mut asked = 0;
+    let mut good = || {
+        asked += 1;
+        Ok((segments.clone(), 4))
+    };
+    let (_, report) = solve_with_proposal(&seq, &cfg, Some(&mut good), &mut quiet).unwrap();
+    assert_eq!(asked, 1);
+    assert_eq!(report.coarse_vertices, 120);
+    // Labels for the full mesh are checked against it, not against the subsample.
+    let mut short = || Ok((vec![0; 120], 4));
+    assert!(solve_with_proposal(&seq, &cfg, Some(&mut short), &mut quiet).is_err());
+}

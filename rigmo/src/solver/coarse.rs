@@ -1,0 +1,100 @@
+//! Coarse-to-fine solving for large meshes: the search for a rig (clustering restarts,
+//! pilots, successive halving, and the alternation with its bone swaps) runs on a
+//! subsample of the vertices, and its bone motions and weights carry over to the full
+//! mesh, where the alternation goes on from them. Bone motions are K·T rigid transforms,
+//! which a few thousand well-spread vertices determine about as well as forty thousand,
+//! while the search, which keeps starting over, costs a fraction as much on them.
+//!
+//! Shapes: the subsample has n vertices (j), the full mesh N (i).
+
+use super::Sequence;
+use crate::skinning::Influences;
+use glam::DVec3;
+
+/// The default subsample size. Against the full-resolution search in the same run, over
+/// five sequences of 8,640-40,000 vertices (three shared sequences subdivided to 8,640,
+/// 11,228 and 12,034 vertices, a 40,000-vertex bent sheet and a 10,000-vertex soft body),
+/// E_RMS was 0.92, 0.86 and 0.85 times as large in geometric mean at seeds 0, 1 and 2,
+/// for 1.32, 1.19 and 1.33 times the time. The sheet gained 25-40%; the soft body ended
+/// 0.9% worse in twice the time (session-11 note on issue 6).
+pub const DEFAULT_COARSE_VERTICES: usize = 3000;
+
+/// Whether a mesh of `vertices` gets a coarse search of `coarse` vertices: only one more
+/// than twice as large, since a subsample of most of the mesh saves little and loses the
+/// full mesh's density (a coarse search weighs the spread-out subsample evenly, while the
+/// error counts every vertex). On a 4,264-vertex sphere denser at its poles, a 3000-vertex
+/// coarse search ended 12-21% worse.
+pub fn applies(vertices: usize, coarse: usize) -> bool {
+    coarse > 0 && vertices > 2 * coarse
+}
+
+/// A subsample of a sequence's vertices, as owned arrays a [`Sequence`] can borrow.
+pub(crate) struct Subsample {
+    /// [n] the full-mesh index of each kept vertex.
+    pub picked: Vec<u32>,
+    /// [n] their rest positions.
+    pub rest: Vec<DVec3>,
+    /// [T, n] their positions, frame-major.
+    pub frames: Vec<[f32; 3]>,
+    /// [N] for each full-mesh vertex, the index into `picked` of its nearest kept vertex
+    /// in the rest pose.
+    pub nearest: Vec<u32>,
+}
+
+impl Subsample {
+    pub fn sequence(&self) -> Sequence<'_> {
+        Sequence {
+            rest: &self.rest,
+            frames: &self.frames,
+            vertices: self.rest.len(),
+            frame_count: self.frames.len() / self.rest.len().max(1),
+        }
+    }
+}
+
+/// Keeps `count` vertices spread by farthest point sampling in the rest pose, from vertex
+/// 0, and records each vertex's nearest kept one. Farthest points, not every m-th index:
+/// vertex order often follows grid rows, and a stride then keeps whole columns and skips
+/// the rest (on a 200×200 sheet bent along its rows, a stride of 13 ended 2.3× worse).
+/// Deterministic: ties go to the lower index. O(N·count).
+pub(crate) fn subsample(seq: &Sequence, count: usize) -> Subsample {
+    let n = seq.vertices;
+    let count = count.clamp(1, n);
+    let mut nearest = vec![0u32; n];
+    let mut dist: Vec<f64> = seq.rest.iter().map(|p| p.distance_squared(seq.rest[0])).collect();
+    let mut picked = vec![0u32];
+    while picked.len() < count {
+        let (far, _) = dist
+            .iter()
+            .enumerate()
+            .fold((0usize, -1.0f64), |best, (i, &d)| if d > best.1 { (i, d) } else { best });
+        let slot = picked.len() as u32;
+        picked.push(far as u32);
+        let q = seq.rest[far];
+        for ((d, owner), p) in dist.iter_mut().zip(nearest.iter_mut()).zip(seq.rest) {
+            let e = p.distance_squared(q);
+            if e < *d {
+                *d = e;
+                *owner = slot;
+            }
+        }
+    }
+    let rest: Vec<DVec3> = picked.iter().map(|&i| seq.rest[i as usize]).collect();
+    let mut frames = Vec::with_capacity(seq.frame_count * picked.len());
+    for t in 0..seq.frame_count {
+        let frame = &seq.frames[t * n..(t + 1) * n];
+        frames.extend(picked.iter().map(|&i| frame[i as usize]));
+    }
+    Subsample {
+        picked,
+        rest,
+        frames,
+        nearest,
+    }
+}
+
+/// Full-mesh starting weights: each vertex takes its nearest kept vertex's. The first
+/// weight step re-solves them all against the carried-over motions.
+pub(crate) fn lift(coarse: &[Influences], nearest: &[u32]) -> Vec<Influences> {
+    nearest.iter().map(|&j| coarse[j as usize].clone()).collect()
+}
