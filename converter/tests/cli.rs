@@ -50,6 +50,9 @@ fn converts_to_every_output_kind_and_reports() {
     assert_eq!(report["settings"]["solver"]["iterations"], "auto");
     assert_eq!(report["solver"]["iteration_limit"], rigmo::solver::AUTO_ITERATIONS_MAX);
     assert!(report["solver"]["iterations"].as_u64().unwrap() <= rigmo::solver::AUTO_ITERATIONS_MAX as u64);
+    // 160 vertices are no more than twice the default subsample: no coarse search.
+    assert_eq!(report["solver"]["coarse"]["vertices"], 0);
+    assert_eq!(report["solver"]["coarse"]["iterations"], 0);
     // The reconstruction caches read back as what the rig produces.
     let back = rigmo().args(["inspect", d.join("frames").to_str().unwrap()]).output().unwrap();
     assert!(back.status.success());
@@ -59,6 +62,33 @@ fn converts_to_every_output_kind_and_reports() {
     assert!(std::fs::read_dir(&d)
         .unwrap()
         .all(|e| !e.unwrap().file_name().to_string_lossy().contains(".tmp-")));
+}
+
+#[test]
+fn a_coarse_search_is_asked_for_and_reported() {
+    let d = tmp("coarse");
+    let out = rigmo()
+        .args([
+            "convert",
+            fox().to_str().unwrap(),
+            "--bones",
+            "4",
+            "--coarse-vertices",
+            "60",
+            "-q",
+            "--report",
+        ])
+        .arg(d.join("r.json"))
+        .arg("-o")
+        .arg(d.join("a.glb"))
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("r.json")).unwrap()).unwrap();
+    assert_eq!(report["settings"]["solver"]["coarse_vertices"], 60);
+    assert_eq!(report["solver"]["coarse"]["vertices"], 60);
+    assert!(report["solver"]["coarse"]["iterations"].as_u64().unwrap() > 0);
+    assert!(report["metrics"]["e_rms"].as_f64().unwrap() < 0.05);
 }
 
 #[test]
