@@ -74,7 +74,7 @@ fn a_coarse_search_is_asked_for_and_reported() {
             "--bones",
             "4",
             "--coarse-vertices",
-            "60",
+            "70",
             "-q",
             "--report",
         ])
@@ -85,8 +85,8 @@ fn a_coarse_search_is_asked_for_and_reported() {
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     let report: serde_json::Value = serde_json::from_slice(&std::fs::read(d.join("r.json")).unwrap()).unwrap();
-    assert_eq!(report["settings"]["solver"]["coarse_vertices"], 60);
-    assert_eq!(report["solver"]["coarse"]["vertices"], 60);
+    assert_eq!(report["settings"]["solver"]["coarse_vertices"], 70);
+    assert_eq!(report["solver"]["coarse"]["vertices"], 70);
     assert!(report["solver"]["coarse"]["iterations"].as_u64().unwrap() > 0);
     assert!(report["metrics"]["e_rms"].as_f64().unwrap() < 0.05);
 }

@@ -19,13 +19,23 @@ use glam::DVec3;
 /// 0.9% worse in twice the time (session-11 note on issue 6).
 pub const DEFAULT_COARSE_VERTICES: usize = 3000;
 
-/// Whether a mesh of `vertices` gets a coarse search of `coarse` vertices: only one more
-/// than twice as large, since a subsample of most of the mesh saves little and loses the
-/// full mesh's density (a coarse search weighs the spread-out subsample evenly, while the
-/// error counts every vertex). On a 4,264-vertex sphere denser at its poles, a 3000-vertex
-/// coarse search ended 12-21% worse.
-pub fn applies(vertices: usize, coarse: usize) -> bool {
-    coarse > 0 && vertices > 2 * coarse
+/// The fewest subsample vertices per requested bone. A subsample caps the bones the
+/// search can place (one per vertex at most), and each needs enough vertices to pin its
+/// motion and its blends with its neighbours: 3 vertices of a 160-vertex mesh left 2 of 32
+/// bones and E_RMS 20 where the full search is exact. The default, 3000 for 32 bones, has
+/// 94 per bone, so this only raises a small `--coarse-vertices` or a large `--bones`.
+pub const MIN_VERTICES_PER_BONE: usize = 16;
+
+/// The subsample a mesh of `vertices` is searched on for `bones` requested bones, or
+/// `None` for a full-resolution search: `coarse` vertices, at least
+/// [`MIN_VERTICES_PER_BONE`] per bone, and only where the mesh has more than twice as
+/// many, since a subsample of most of the mesh saves little and loses the full mesh's
+/// density (a coarse search weighs the spread-out subsample evenly, while the error counts
+/// every vertex). On a 4,264-vertex sphere denser at its poles, a 3000-vertex coarse
+/// search ended 12-21% worse. `coarse` = 0 turns it off.
+pub fn subsample_size(vertices: usize, coarse: usize, bones: usize) -> Option<usize> {
+    let size = coarse.max(MIN_VERTICES_PER_BONE.saturating_mul(bones));
+    (coarse > 0 && vertices / 2 >= size && vertices > 2 * size).then_some(size)
 }
 
 /// A subsample of a sequence's vertices, as owned arrays a [`Sequence`] can borrow.

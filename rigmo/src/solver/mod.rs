@@ -51,8 +51,9 @@ pub struct SolverConfig {
     pub restarts: usize,
     pub pilot_iterations: usize,
     /// Sequences with more than twice this many vertices are searched on this many first
-    /// (farthest point sampling in the rest pose) and the full mesh is refined from that
-    /// rig ([`coarse`]); 0 solves every sequence at full resolution.
+    /// (farthest point sampling in the rest pose; at least 16 per requested bone) and the
+    /// full mesh is refined from that rig ([`coarse::subsample_size`]); 0 solves every
+    /// sequence at full resolution.
     pub coarse_vertices: usize,
 }
 
@@ -351,12 +352,12 @@ pub fn solve_with_proposal(
         iteration_limit: limit,
         ..Default::default()
     };
-    if !coarse::applies(n, cfg.coarse_vertices) {
+    let Some(size) = coarse::subsample_size(n, cfg.coarse_vertices, cfg.bones) else {
         let state = search(seq, cfg, proposal, progress)?;
         return Ok(finish(seq, state, report, k_req, diag));
-    }
-    // 1-2 on a subsample, then 3 on the full mesh from its bone motions.
-    let sub = coarse::subsample(seq, cfg.coarse_vertices);
+    };
+    // 1-2 on a subsample, then 2 again on the full mesh from its rig.
+    let sub = coarse::subsample(seq, size);
     let sub_seq = sub.sequence();
     let coarse_state = match proposal {
         Some(make) => {

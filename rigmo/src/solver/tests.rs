@@ -562,9 +562,28 @@ fn the_subsample_is_spread_and_knows_each_vertex_nearest_kept_one() {
 
 #[test]
 fn a_coarse_search_applies_only_to_meshes_over_twice_its_size() {
-    assert!(!coarse::applies(6000, 3000));
-    assert!(coarse::applies(6001, 3000));
-    assert!(!coarse::applies(1_000_000, 0));
+    assert_eq!(coarse::subsample_size(6000, 3000, 32), None);
+    assert_eq!(coarse::subsample_size(6001, 3000, 32), Some(3000));
+    assert_eq!(coarse::subsample_size(1_000_000, 0, 32), None);
+    // At least 16 vertices per bone, however small the request.
+    assert_eq!(coarse::subsample_size(1_000_000, 1, 32), Some(512));
+    assert_eq!(coarse::subsample_size(1_000_000, 3000, 1000), Some(16_000));
+    assert_eq!(coarse::subsample_size(20_000, 3000, 1000), None);
+    assert_eq!(coarse::subsample_size(usize::MAX, 3000, usize::MAX), None);
+}
+
+#[test]
+fn a_tiny_coarse_request_still_places_every_bone() {
+    let (rest, frames) = bending_cylinder(4, 24);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let cfg = SolverConfig {
+        bones: 4,
+        coarse_vertices: 2,
+        ..Default::default()
+    };
+    let (_, report) = solve(&seq, &cfg, &mut quiet).unwrap();
+    assert_eq!(report.coarse_vertices, 64);
+    assert_eq!(report.bones_used, 4);
 }
 
 #[test]
