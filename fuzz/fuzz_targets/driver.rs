@@ -16,6 +16,8 @@ fuzz_target!(|data: &[u8]| {
     let mut opts = ConvertOptions::default();
     opts.solver.bones = 4;
     opts.solver.iterations = rigmo::Iterations::Fixed(3);
+    // Meshes over 128 vertices go through the coarse search too (16 vertices per bone).
+    opts.solver.coarse_vertices = 1;
     if let Ok(c) = convert(&anim, &opts, &mut |_| {}) {
         let _ = rigmo_converter::writers::gltf::write_glb(&anim, &c.rest, &c.rig, &Default::default());
     }

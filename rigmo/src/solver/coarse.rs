@@ -72,14 +72,18 @@ pub(crate) fn subsample(seq: &Sequence, count: usize) -> Subsample {
     let count = count.clamp(1, n);
     let mut nearest = vec![0u32; n];
     let mut dist: Vec<f64> = seq.rest.iter().map(|p| p.distance_squared(seq.rest[0])).collect();
+    // A kept vertex is never picked again, even where many share its position.
+    dist[0] = f64::NEG_INFINITY;
     let mut picked = vec![0u32];
     while picked.len() < count {
         let (far, _) = dist
             .iter()
             .enumerate()
-            .fold((0usize, -1.0f64), |best, (i, &d)| if d > best.1 { (i, d) } else { best });
+            .fold((0usize, f64::NEG_INFINITY), |best, (i, &d)| if d > best.1 { (i, d) } else { best });
         let slot = picked.len() as u32;
         picked.push(far as u32);
+        nearest[far] = slot;
+        dist[far] = f64::NEG_INFINITY;
         let q = seq.rest[far];
         for ((d, owner), p) in dist.iter_mut().zip(nearest.iter_mut()).zip(seq.rest) {
             let e = p.distance_squared(q);

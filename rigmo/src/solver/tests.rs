@@ -558,6 +558,18 @@ fn the_subsample_is_spread_and_knows_each_vertex_nearest_kept_one() {
     assert!(cover < 0.35, "a vertex is {cover} from every kept one");
     // The same input gives the same subsample.
     assert_eq!(coarse::subsample(&seq, 60).picked, sub.picked);
+    // Where vertices share positions (welded seams, degenerate caches), none is kept twice.
+    let twice: Vec<DVec3> = rest.iter().chain(rest.iter()).copied().collect();
+    let twice_frames: Vec<[f32; 3]> = twice.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
+    let doubled = Sequence::new(&twice, &twice_frames).unwrap();
+    let sub = coarse::subsample(&doubled, rest.len() + 10);
+    let mut distinct = sub.picked.clone();
+    distinct.sort_unstable();
+    distinct.dedup();
+    assert_eq!(distinct.len(), rest.len() + 10);
+    for (j, &i) in sub.picked.iter().enumerate() {
+        assert_eq!(sub.nearest[i as usize], j as u32, "kept vertex {i} is not its own nearest");
+    }
 }
 
 #[test]
