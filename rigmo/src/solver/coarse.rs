@@ -110,5 +110,5 @@ pub(crate) fn subsample(seq: &Sequence, count: usize) -> Subsample {
 /// Full-mesh starting weights: each vertex takes its nearest kept vertex's. The first
 /// weight step re-solves them all against the carried-over motions.
 pub(crate) fn lift(coarse: &[Influences], nearest: &[u32]) -> Vec<Influences> {
-    nearest.iter().map(|&j| coarse[j as usize].clone()).collect()
+    nearest.iter().map(|&j| coarse[j as usize]).collect()
 }

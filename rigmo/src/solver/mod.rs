@@ -335,6 +335,9 @@ pub type Proposal<'a> = &'a mut dyn FnMut() -> Result<(Vec<u32>, usize), RigErro
 /// the RigMo network) as one more start after the clustering restarts: it is refined as
 /// [`solve_from_labels`] refines it, runs the same pilot, and goes on only if it beats
 /// them. It is made and tried last, so where clustering is already exact it costs nothing.
+/// On a large mesh ([`coarse::subsample_size`]) the starts and the search run on a
+/// subsample, the proposal read at its vertices, and the alternation then goes on over
+/// the whole mesh from the rig found there.
 pub fn solve_with_proposal(
     seq: &Sequence,
     cfg: &SolverConfig,
@@ -377,9 +380,11 @@ pub fn solve_with_proposal(
     };
     let influences = coarse::lift(&coarse_state.influences, &sub.nearest);
     let mut state = State::start(seq, influences, coarse_state.world, coarse_state.k, diag);
+    state.reseeded = coarse_state.reseeded;
     alternate(seq, cfg, &mut state, limit, true, diag, progress);
     Ok(finish(seq, state, report, k_req, diag))
 }
+
 /// Steps 1-2 of a solve: the starts, their pilots and halving, and the alternation of the
 /// one carried on.
 fn search(seq: &Sequence, cfg: &SolverConfig, proposal: Option<Proposal>, progress: &mut dyn FnMut(Progress)) -> Result<State, RigError> {
