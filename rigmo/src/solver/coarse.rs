@@ -15,7 +15,7 @@ use glam::DVec3;
 /// five sequences of 8,640-40,000 vertices (three shared sequences subdivided to 8,640,
 /// 11,228 and 12,034 vertices, a 40,000-vertex bent sheet and a 10,000-vertex soft body),
 /// E_RMS was 0.92, 0.86 and 0.85 times as large in geometric mean at seeds 0, 1 and 2,
-/// for 1.32, 1.19 and 1.33 times the time. The sheet gained 25-40%; the soft body ended
+/// for 1.32, 1.19 and 1.34 times the time. The sheet gained 25-40%; the soft body ended
 /// 0.9% worse in twice the time (session-11 note on issue 6).
 pub const DEFAULT_COARSE_VERTICES: usize = 3000;
 
