@@ -180,7 +180,7 @@ pub struct SettingsArgs {
     /// Independent clustering initialisations tried: each runs a short pilot, then the better half runs four times as long, until one is left. [default: 3]
     #[arg(long)]
     pub restarts: Option<usize>,
-    /// Meshes with more than twice this many vertices are searched on this many first (spread by farthest point sampling; at least 16 per requested bone), and the whole mesh is refined from that rig (on five meshes of 8,640-40,000 vertices: 8-15% lower E_RMS in geometric mean, for 1.2-1.3× the time). The progress bar counts the coarse search and the refinement separately. 0 searches at full resolution. [default: 3000]
+    /// Meshes with more than twice this many vertices are searched on this many first (spread by farthest point sampling; at least 16 per requested bone), and the whole mesh is refined from that rig (on five meshes of 8,640-40,000 vertices: 8-15% lower E_RMS in geometric mean, for 1.19-1.34× the time). The progress bar counts the coarse search and the refinement separately. 0 searches at full resolution. [default: 3000]
     #[arg(long, value_name = "N")]
     pub coarse_vertices: Option<usize>,
     /// Skin weight encoding (normalised integers in glTF; USD gets the same values). [default: u16]
