@@ -35,7 +35,7 @@ pub const MIN_VERTICES_PER_BONE: usize = 16;
 /// search ended 12-21% worse. `coarse` = 0 turns it off.
 pub fn subsample_size(vertices: usize, coarse: usize, bones: usize) -> Option<usize> {
     let size = coarse.max(MIN_VERTICES_PER_BONE.saturating_mul(bones));
-    (coarse > 0 && vertices / 2 >= size && vertices > 2 * size).then_some(size)
+    (coarse > 0 && size < vertices.div_ceil(2)).then_some(size)
 }
 
 /// A subsample of a sequence's vertices, as owned arrays a [`Sequence`] can borrow.
