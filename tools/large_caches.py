@@ -23,28 +23,17 @@ import struct
 
 import numpy as np
 
+from compression_table import read_obj_faces, read_pc2
+
 
 def read_sequence(d):
-    """Rest vertices [N, 3], triangles [F, 3] (polygons fanned), frames [T, N, 3]."""
-    verts, tris = [], []
-    with open(os.path.join(d, "mesh.obj")) as f:
-        for line in f:
-            parts = line.split()
-            if not parts:
-                continue
-            if parts[0] == "v":
-                verts.append([float(x) for x in parts[1:4]])
-            elif parts[0] == "f":
-                idx = [int(x.split("/")[0]) - 1 for x in parts[1:]]
-                tris.extend([idx[0], idx[j], idx[j + 1]] for j in range(1, len(idx) - 1))
-    raw = open(os.path.join(d, "anim.pc2"), "rb").read()
-    if raw[:12] != b"POINTCACHE2\0":
-        raise SystemExit(f"{d}/anim.pc2: not a PC2 file")
-    n, t = struct.unpack("<i", raw[16:20])[0], struct.unpack("<i", raw[28:32])[0]
-    frames = np.frombuffer(raw[32:32 + 12 * n * t], dtype="<f4").reshape(t, n, 3).astype(np.float64)
-    if len(verts) != n:
-        raise SystemExit(f"{d}: mesh.obj has {len(verts)} vertices, anim.pc2 {n}")
-    return np.array(verts), np.array(tris, dtype=np.int64), frames
+    """Triangles [F, 3] (polygons fanned) and frames [T, N, 3], read with the readers
+    compression_table.py already has."""
+    frames = read_pc2(os.path.join(d, "anim.pc2")).astype(np.float64)
+    triangles = read_obj_faces(os.path.join(d, "mesh.obj")).astype(np.int64)
+    if triangles.size and triangles.max() >= frames.shape[1]:
+        raise SystemExit(f"{d}: mesh.obj indexes vertex {triangles.max() + 1}, anim.pc2 has {frames.shape[1]}")
+    return triangles, frames
 
 
 def write_sequence(d, triangles, frames, rest=None, fps=30.0):
@@ -152,7 +141,7 @@ def main():
     s.add_argument("--frames", type=int, default=80)
     args = ap.parse_args()
     if args.kind == "subdivide":
-        _, triangles, frames = read_sequence(args.sequence)
+        triangles, frames = read_sequence(args.sequence)
         for _ in range(args.levels):
             frames, triangles = subdivide(frames, triangles)
         write_sequence(args.out, triangles, frames)
