@@ -721,9 +721,11 @@ fn descent_pace(history: &[f64], span: usize) -> f64 {
 /// to the worst-fit region ([`swap_weakest_bone`]) and the alternation goes on. A swap
 /// pays when, [`SWAP_MIN_ITERATIONS`] or more iterations later, the best rig beats the
 /// pace the descent had before it; one that does not pay sends the solve back to the best
-/// rig and lowers the level by [`SWAP_LEVEL_STEP`]; below `tolerance` the solve stops. A
-/// stall is often a local minimum of the bone layout, not convergence: a bone whose
-/// removal costs little is worth more where the fit is worst.
+/// rig, lowers the level by [`SWAP_LEVEL_STEP`], and the next swap tries the next-ranked
+/// region. Below `tolerance` the swap cycle is over: the solve stops if the cycle left the
+/// best rig as it found it, and starts another cycle (the level back at its start) if it
+/// improved it. A stall is often a local minimum of the bone layout, not convergence: a
+/// bone whose removal costs little is worth more where the fit is worst.
 #[allow(clippy::too_many_arguments)]
 fn alternate(
     seq: &Sequence,
@@ -746,6 +748,10 @@ fn alternate(
     let mut level = if swaps { cfg.tolerance * SWAP_LEVEL_START } else { cfg.tolerance };
     let mut pending_swap: Option<PendingSwap> = None;
     let mut failed_from: Option<f64> = None;
+    // The best error when the current swap cycle (the level's walk from its start down to
+    // --tolerance) began, and how many swaps in a row have not paid.
+    let mut cycle_err = state.err;
+    let mut unpaid = 0usize;
     while done < iterations {
         if e_rms <= EXACT_E_RMS {
             break;
@@ -756,7 +762,7 @@ fn alternate(
         // Bones nobody uses any more are moved to where the fit is worst.
         let may_reseed = iteration + 3 < limit;
         let reseeded = if may_reseed {
-            reseed_dead_bones(seq, &mut influences, &mut world, k, &vertex_err, diag)
+            reseed_dead_bones(seq, &mut influences, &mut world, k, &vertex_err, diag, Placement::WorstVertex)
         } else {
             0
         };
@@ -796,7 +802,8 @@ fn alternate(
         // How the last swap did: one that brought no gain at all sends the level straight
         // back to --tolerance; one that gained less than the descent's pace before it (or
         // one that would repeat a failed swap from the same best rig) divides it.
-        let (failed, useless) = match pending_swap.take() {
+        let pending = pending_swap.take();
+        let (failed, useless) = match pending {
             Some(p) => {
                 let since = (state.iterations_done - p.at) as i32;
                 // Squared error: the E_RMS pace, squared, per iteration.
@@ -808,17 +815,28 @@ fn alternate(
             None => (failed_from == Some(state.err), false),
         };
         if failed {
+            unpaid += 1;
             // Back to the best rig, and a stricter stall before the next swap.
             failed_from = Some(state.err);
             level = if useless { cfg.tolerance } else { level / SWAP_LEVEL_STEP };
             if level < cfg.tolerance * (1.0 - 1e-9) {
-                break;
+                // The cycle is over. One that improved the best rig starts another: the
+                // new best rig has new weak bones and worst regions to try.
+                if state.err >= cycle_err {
+                    break;
+                }
+                cycle_err = state.err;
+                level = cfg.tolerance * SWAP_LEVEL_START;
+                failed_from = None;
             }
             influences.clone_from(&state.influences);
             world.clone_from(&state.world);
             e_rms = crate::metrics::e_rms_from_sum(state.err, n, t_count, diag);
             stalls = 0;
             continue;
+        }
+        if pending.is_some() {
+            unpaid = 0;
         }
         pending_swap = Some(PendingSwap {
             best_err: state.err,
@@ -828,7 +846,7 @@ fn alternate(
         influences.clone_from(&state.influences);
         world.clone_from(&state.world);
         let vertex_err = transforms::vertex_errors(seq, &influences, &world, k);
-        if !swap_weakest_bone(seq, &mut influences, &mut world, k, &vertex_err, diag) {
+        if !swap_weakest_bone(seq, &mut influences, &mut world, k, &vertex_err, diag, unpaid) {
             break;
         }
         state.reseeded += 1;
@@ -883,10 +901,37 @@ fn validate(cfg: &SolverConfig) -> Result<(), RigError> {
     Ok(())
 }
 
-/// Re-seeds bones that lost all weight on the worst-fit region: the vertex with the largest
-/// residual and its rest-pose neighbourhood become the bone's, and its motion is fitted to
-/// them. Returns how many bones were re-seeded.
-fn reseed_dead_bones(seq: &Sequence, influences: &mut [Influences], world: &mut [Rigid], k: usize, vertex_err: &[f64], diag: f64) -> usize {
+/// The worst-fit vertices whose regions a swapped bone chooses from. The single worst
+/// vertex is often a lone outlier of a soft or noisy surface, where a bone buys little;
+/// against it, on 8 non-exact shared sequences at seeds 0-2, ... (session-12 note on
+/// issue 6).
+pub const SWAP_REGION_CANDIDATES: usize = 64;
+
+/// Where [`reseed_dead_bones`] puts a bone.
+#[derive(Clone, Copy, Debug, PartialEq)]
+enum Placement {
+    /// On the region of the vertex with the largest residual (bones that lost all weight
+    /// during the alternation: cheap, and such bones are free to move again).
+    WorstVertex,
+    /// On one of the regions around the [`SWAP_REGION_CANDIDATES`] worst-fit vertices,
+    /// ranked by the error they hold: `rank` 0 is the region with the most. A swap that
+    /// did not pay is followed by one on the next-ranked region, since the same best rig
+    /// would otherwise give the same swap again.
+    WorstRegion { rank: usize },
+}
+
+/// Re-seeds bones that lost all weight on a badly fit region ([`Placement`]): a vertex and
+/// its rest-pose neighbourhood become the bone's, and its motion is fitted to them.
+/// Returns how many bones were re-seeded.
+fn reseed_dead_bones(
+    seq: &Sequence,
+    influences: &mut [Influences],
+    world: &mut [Rigid],
+    k: usize,
+    vertex_err: &[f64],
+    diag: f64,
+    placement: Placement,
+) -> usize {
     let n = seq.vertices;
     let mut mass = vec![0.0; k];
     for inf in influences.iter() {
@@ -914,16 +959,10 @@ fn reseed_dead_bones(seq: &Sequence, influences: &mut [Influences], world: &mut 
         if vertex_err[worst] <= floor {
             break;
         }
-        let centre = seq.rest[worst];
-        let mut near: Vec<(f64, usize)> = (0..n)
-            .filter(|&i| !taken[i])
-            .map(|i| ((seq.rest[i] - centre).length_squared(), i))
-            .collect();
-        let m = region.min(near.len());
-        near.select_nth_unstable_by(m - 1, |a, c| {
-            a.0.partial_cmp(&c.0).unwrap_or(std::cmp::Ordering::Equal).then(a.1.cmp(&c.1))
-        });
-        let members: Vec<usize> = near[..m].iter().map(|p| p.1).collect();
+        let members = match placement {
+            Placement::WorstVertex => region_around(seq, worst, &taken, region),
+            Placement::WorstRegion { rank } => ranked_region(seq, vertex_err, &taken, region, rank),
+        };
         for &i in &members {
             taken[i] = true;
             influences[i] = Influences::one_hot(b as u32);
@@ -946,13 +985,54 @@ fn reseed_dead_bones(seq: &Sequence, influences: &mut [Influences], world: &mut 
     count
 }
 
-/// Frees the bone whose removal costs least and re-seeds it on the worst-fit region (as
-/// [`reseed_dead_bones`] does for bones that lost all weight). The cost of dropping bone b
-/// from vertex i is the rise in i's error over all frames with its other weights scaled
-/// up to sum to one, or, where b is i's only bone, with i on the other bone that fits it
-/// best (which then takes it). `vertex_err`: [N] errors of the rig given. Returns whether a
-/// bone was moved.
-fn swap_weakest_bone(seq: &Sequence, influences: &mut [Influences], world: &mut [Rigid], k: usize, vertex_err: &[f64], diag: f64) -> bool {
+/// The `size` vertices not yet `taken` nearest `centre`'s rest position (it included), ties
+/// to the lower index.
+fn region_around(seq: &Sequence, centre: usize, taken: &[bool], size: usize) -> Vec<usize> {
+    let c = seq.rest[centre];
+    let mut near: Vec<(f64, usize)> = (0..seq.vertices)
+        .filter(|&i| !taken[i])
+        .map(|i| ((seq.rest[i] - c).length_squared(), i))
+        .collect();
+    let m = size.min(near.len());
+    near.select_nth_unstable_by(m - 1, |a, b| a.0.total_cmp(&b.0).then(a.1.cmp(&b.1)));
+    near.truncate(m);
+    near.into_iter().map(|p| p.1).collect()
+}
+
+/// [`Placement::WorstRegion`]: the regions around the [`SWAP_REGION_CANDIDATES`] worst-fit
+/// free vertices, ordered by the error they hold (ties to the lower centre index), and the
+/// one at `rank` (cycling past the last).
+fn ranked_region(seq: &Sequence, vertex_err: &[f64], taken: &[bool], size: usize, rank: usize) -> Vec<usize> {
+    let mut centres: Vec<usize> = (0..seq.vertices).filter(|&i| !taken[i]).collect();
+    let m = SWAP_REGION_CANDIDATES.min(centres.len());
+    centres.select_nth_unstable_by(m - 1, |&a, &b| vertex_err[b].total_cmp(&vertex_err[a]).then(a.cmp(&b)));
+    centres.truncate(m);
+    let mut regions: Vec<(f64, usize, Vec<usize>)> = centres
+        .into_par_iter()
+        .map(|c| {
+            let members = region_around(seq, c, taken, size);
+            (members.iter().map(|&i| vertex_err[i]).sum::<f64>(), c, members)
+        })
+        .collect();
+    regions.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+    regions.swap_remove(rank % regions.len()).2
+}
+
+/// Frees the bone whose removal costs least and re-seeds it on a badly fit region
+/// ([`Placement::WorstRegion`] at `rank`, as [`reseed_dead_bones`] places it). The cost of
+/// dropping bone b from vertex i is the rise in i's error over all frames with its other
+/// weights scaled up to sum to one, or, where b is i's only bone, with i on the other bone
+/// that fits it best (which then takes it). `vertex_err`: [N] errors of the rig given.
+/// Returns whether a bone was moved.
+fn swap_weakest_bone(
+    seq: &Sequence,
+    influences: &mut [Influences],
+    world: &mut [Rigid],
+    k: usize,
+    vertex_err: &[f64],
+    diag: f64,
+    rank: usize,
+) -> bool {
     let costs: Vec<[RemovalCost; MAX_INFLUENCES]> = (0..seq.vertices)
         .into_par_iter()
         .map(|i| removal_costs(seq, &influences[i], world, k, i, vertex_err[i]))
@@ -968,7 +1048,7 @@ fn swap_weakest_bone(seq: &Sequence, influences: &mut [Influences], world: &mut 
         };
         *inf = crate::skinning::retain_influences(inf, |b| (b != weakest).then_some(b)).unwrap_or(Influences::one_hot(c.fallback));
     }
-    reseed_dead_bones(seq, influences, world, k, vertex_err, diag) > 0
+    reseed_dead_bones(seq, influences, world, k, vertex_err, diag, Placement::WorstRegion { rank }) > 0
 }
 
 /// What dropping one of a vertex's bones would cost; `bone` is `u32::MAX` in unused slots.

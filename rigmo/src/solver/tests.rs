@@ -408,7 +408,15 @@ fn a_stalled_solve_moves_its_least_useful_bone_to_the_worst_fit() {
         (vertex_err.iter().sum::<f64>() - before).abs() < 1e-9 * before,
         "per-vertex errors add up to the total"
     );
-    assert!(swap_weakest_bone(&seq, &mut influences, &mut world, k, &vertex_err, seq.diagonal()));
+    assert!(swap_weakest_bone(
+        &seq,
+        &mut influences,
+        &mut world,
+        k,
+        &vertex_err,
+        seq.diagonal(),
+        0
+    ));
     // The re-seeded region is the worst vertex's neighbourhood, which may reach back over
     // the first joint; what matters is that one first-segment bone now serves the rest.
     let moved: Vec<u32> = (0..2u32)
@@ -478,12 +486,17 @@ fn a_swap_that_does_not_pay_resumes_the_descent_from_the_best_rig() {
         .filter(|(_, w)| w[1] > w[0])
         .map(|(at, _)| at)
         .collect();
-    let first = *rises.first().expect("a swap raises the error");
-    assert_eq!(
-        swapped.history[..=first],
-        plain.history[..=first],
-        "the same descent up to the first swap"
-    );
+    assert!(!rises.is_empty(), "a swap raises the error");
+    // The same descent up to the first swap, made at a stall of the early level: the
+    // last `patience` iterations before it each gained less than 10× the tolerance.
+    let first = (0..plain.history.len())
+        .find(|&t| swapped.history[t] != plain.history[t])
+        .expect("the swapping solve leaves the plain descent");
+    assert!(first > cfg.patience);
+    for t in first - cfg.patience..first {
+        let gain = (plain.history[t - 1] - plain.history[t]) / plain.history[t - 1];
+        assert!(gain < 10.0 * cfg.tolerance, "iteration {t} gained {gain} before the first swap");
+    }
     assert!(swapped.reseeded > 0, "the swap is counted");
     // For each swap, the best rig when it was made (the same solve, stopped there), and the
     // error one plain iteration from it.
@@ -665,4 +678,33 @@ fn a_coarse_search_takes_the_proposal_on_its_subsample() {
     // Labels for the full mesh are checked against it, not against the subsample.
     let mut short = || Ok((vec![0; 120], 4));
     assert!(solve_with_proposal(&seq, &cfg, Some(&mut short), &mut quiet).is_err());
+}
+
+#[test]
+fn a_swapped_bone_goes_where_the_error_is_not_where_one_vertex_is_worst() {
+    // 200 vertices on a line: one outlier (vertex 10) with the largest single error, and a
+    // stretch (150..170) whose vertices are each 10 times less bad but hold twice as much.
+    let rest: Vec<DVec3> = (0..200).map(|i| DVec3::new(i as f64 * 0.01, 0.0, 0.0)).collect();
+    let frames: Vec<[f32; 3]> = rest.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let mut vertex_err = vec![0.01; 200];
+    vertex_err[10] = 100.0;
+    for e in &mut vertex_err[150..170] {
+        *e = 10.0;
+    }
+    let taken = vec![false; 200];
+    let around_worst = region_around(&seq, 10, &taken, 20);
+    assert!(around_worst.contains(&10) && around_worst.len() == 20);
+    let best = ranked_region(&seq, &vertex_err, &taken, 20, 0);
+    assert_eq!(best.len(), 20);
+    let inside = best.iter().filter(|&&i| (150..170).contains(&i)).count();
+    assert_eq!(inside, 20, "the region with the most error is the stretch: {best:?}");
+    // The next rank is another region, and ranks past the candidates cycle.
+    let second = ranked_region(&seq, &vertex_err, &taken, 20, 1);
+    assert_ne!(second, best);
+    assert_eq!(ranked_region(&seq, &vertex_err, &taken, 20, SWAP_REGION_CANDIDATES), best);
+    // Taken vertices are never handed out again.
+    let mut taken = vec![false; 200];
+    taken[150..160].iter_mut().for_each(|t| *t = true);
+    assert!(ranked_region(&seq, &vertex_err, &taken, 20, 0).iter().all(|&i| !taken[i]));
 }
