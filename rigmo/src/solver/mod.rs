@@ -221,7 +221,7 @@ pub struct SolveReport {
     pub bones_used: usize,
     /// Bones removed at the end because no vertex kept weight on them.
     pub bones_pruned: usize,
-    /// Bones re-seeded on the worst-fit region: ones that lost all weight during the
+    /// Bones re-seeded on a badly fit region: ones that lost all weight during the
     /// alternation, and the least useful one, moved when the solve stalled.
     pub bones_reseeded: usize,
     pub iterations: usize,
@@ -690,8 +690,9 @@ const SWAP_MIN_ITERATIONS: usize = 8;
 const SWAP_LEVEL_START: f64 = 10.0;
 
 /// Each swap that does not pay divides the stall level by this, so after two the solve is
-/// back at `tolerance`, where the next unpaid stall ends it. Where swaps keep failing
-/// (smooth soft bodies) the plain descent gets the iterations.
+/// back at `tolerance`, where the next unpaid stall ends the swap cycle (and the solve,
+/// unless the cycle improved the best rig). Where swaps keep failing (smooth soft bodies)
+/// the plain descent gets the iterations.
 const SWAP_LEVEL_STEP: f64 = 3.162_277_660_168_379_5; // √10
 
 /// A bone swap whose outcome is not judged yet.
@@ -718,7 +719,7 @@ fn descent_pace(history: &[f64], span: usize) -> f64 {
 /// Without `swaps` (starts being compared: pilots, halving) it stops at a stall: `patience`
 /// iterations improving by less than `tolerance`. With `swaps`, a stall (at a level that
 /// starts at [`SWAP_LEVEL_START`]× `tolerance`) moves the least useful bone of the best rig
-/// to the worst-fit region ([`swap_weakest_bone`]) and the alternation goes on. A swap
+/// to the region holding the most error ([`swap_weakest_bone`]) and the alternation goes on. A swap
 /// pays when, [`SWAP_MIN_ITERATIONS`] or more iterations later, the best rig beats the
 /// pace the descent had before it; one that does not pay sends the solve back to the best
 /// rig, lowers the level by [`SWAP_LEVEL_STEP`], and the next swap tries the next-ranked
@@ -744,7 +745,7 @@ fn alternate(
     let mut stalls = 0;
     let mut done = 0;
     // The stall level starts above --tolerance when swaps are on; each swap that does not
-    // pay lowers it, and an unpaid stall below --tolerance ends the solve.
+    // pay lowers it, and an unpaid stall below --tolerance ends the swap cycle.
     let mut level = if swaps { cfg.tolerance * SWAP_LEVEL_START } else { cfg.tolerance };
     let mut pending_swap: Option<PendingSwap> = None;
     let mut failed_from: Option<f64> = None;
@@ -902,9 +903,13 @@ fn validate(cfg: &SolverConfig) -> Result<(), RigError> {
 }
 
 /// The worst-fit vertices whose regions a swapped bone chooses from. The single worst
-/// vertex is often a lone outlier of a soft or noisy surface, where a bone buys little;
-/// against it, on 8 non-exact shared sequences at seeds 0-2, ... (session-12 note on
-/// issue 6).
+/// vertex is often a lone outlier of a soft or quantised surface, where a bone buys
+/// little. With the swap cycles of [`alternate`], against the worst vertex's region and a
+/// solve that ended at its first unpaid cycle, E_RMS was 0.91, 0.88 and 0.89 times as
+/// large in geometric mean over 8 non-exact shared sequences at seeds 0-2 (none more than
+/// 2% worse; morphsphere 0.71, fox_run 0.72-0.87) for about twice the time, and 0.94 over
+/// five meshes of 8,640-40,000 vertices for 1.27× (session-12 note on issue 6). 16 and
+/// 256 candidates (without the cycles) did about as well as 64 at seed 0.
 pub const SWAP_REGION_CANDIDATES: usize = 64;
 
 /// Where [`reseed_dead_bones`] puts a bone.
