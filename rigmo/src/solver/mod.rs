@@ -1012,15 +1012,12 @@ fn ranked_region(seq: &Sequence, vertex_err: &[f64], taken: &[bool], size: usize
     let m = SWAP_REGION_CANDIDATES.min(centres.len());
     centres.select_nth_unstable_by(m - 1, |&a, &b| vertex_err[b].total_cmp(&vertex_err[a]).then(a.cmp(&b)));
     centres.truncate(m);
-    let mut regions: Vec<(f64, usize, Vec<usize>)> = centres
+    let mut scored: Vec<(f64, usize)> = centres
         .into_par_iter()
-        .map(|c| {
-            let members = region_around(seq, c, taken, size);
-            (members.iter().map(|&i| vertex_err[i]).sum::<f64>(), c, members)
-        })
+        .map(|c| (region_around(seq, c, taken, size).iter().map(|&i| vertex_err[i]).sum::<f64>(), c))
         .collect();
-    regions.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
-    regions.swap_remove(rank % regions.len()).2
+    scored.sort_by(|a, b| b.0.total_cmp(&a.0).then(a.1.cmp(&b.1)));
+    region_around(seq, scored[rank % scored.len()].1, taken, size)
 }
 
 /// Frees the bone whose removal costs least and re-seeds it on a badly fit region

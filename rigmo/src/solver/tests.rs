@@ -417,8 +417,9 @@ fn a_stalled_solve_moves_its_least_useful_bone_to_the_worst_fit() {
         seq.diagonal(),
         0
     ));
-    // The re-seeded region is the worst vertex's neighbourhood, which may reach back over
-    // the first joint; what matters is that one first-segment bone now serves the rest.
+    // The re-seeded region is the neighbourhood holding the most error, which may reach
+    // back over the first joint; what matters is that one first-segment bone now serves
+    // the rest.
     let moved: Vec<u32> = (0..2u32)
         .filter(|&b| rest.iter().zip(&influences).any(|(p, inf)| p.x > 1.0 && inf.bones[0] == b))
         .collect();
