@@ -165,7 +165,7 @@ pub struct SettingsArgs {
     /// Influences per vertex (1-4). [default: 4]
     #[arg(long)]
     pub max_influences: Option<usize>,
-    /// Maximum solver iterations, or auto: as many as 3e8 vertex-frame-iterations allow, from 100 to 1000 (1000 for a 300,000-vertex-frame sequence, 100 from 3,000,000 up; at most about 14-26 s of solving on 2 cores). The solve stops earlier where moving bones has stopped paying (see --tolerance). [default: auto]
+    /// Maximum solver iterations, or auto: as many as 3e8 vertex-frame-iterations allow, from 100 to 1000 (1000 for a 300,000-vertex-frame sequence, 100 from 3,000,000 up; at most about 14-26 s of solving on 2 cores). A start's solve stops earlier where moving bones has stopped paying (see --tolerance); the rest of the bound then goes to the starts set aside (see --restarts). [default: auto]
     #[arg(long, value_name = "N|auto")]
     pub iterations: Option<rigmo::Iterations>,
     /// When the solve stops: at a stall, E_RMS improving by less than this fraction for --patience iterations. Before that, a stall at 10× this moves the least useful bone to the region that holds the most error and the solve goes on (with 8 or more iterations left); each move that does not beat the pace of the descent before it sends the solve back to its best rig, divides the stall level by √10 and sends the next move to the next-worst region. When the level falls below this, the solve stops if these moves did not improve its best rig, and starts them again from 10× if they did. [default: 0.001]
@@ -177,7 +177,7 @@ pub struct SettingsArgs {
     /// Seed for the cluster-splitting choice; the same seed gives the same bytes. [default: 0]
     #[arg(long)]
     pub seed: Option<u64>,
-    /// Independent clustering initialisations tried: each runs a short pilot, then the better half runs four times as long, until one is left. [default: 3]
+    /// Independent clustering initialisations tried: each runs a short pilot, then the better half runs four times as long, until one is left. If that one's solve ends before --iterations' bound, the starts set aside go on in turn (the last one dropped first) with the rest of the bound, and the best rig is kept. [default: 3]
     #[arg(long)]
     pub restarts: Option<usize>,
     /// Meshes with more than twice this many vertices are searched on this many first (spread by farthest point sampling; at least 16 per requested bone), and the whole mesh is refined from that rig (on five meshes of 8,640-40,000 vertices: 8-15% lower E_RMS in geometric mean, for 1.19-1.34× the time). The progress bar counts the coarse search and the refinement separately. 0 searches at full resolution. [default: 3000]

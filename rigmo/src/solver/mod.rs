@@ -231,6 +231,12 @@ pub struct SolveReport {
     pub coarse_vertices: usize,
     /// Iterations of the coarse search, before the `iterations` on the full mesh.
     pub coarse_iterations: usize,
+    /// Starts set aside by the halving that took over the rest of the bound after the
+    /// picked one ended early ([`continue_set_aside`]; in the coarse search on a large
+    /// mesh), and the iterations they ran. `iterations` and `e_rms_history` are those of
+    /// the start whose rig was kept.
+    pub set_aside_starts: usize,
+    pub set_aside_iterations: usize,
     /// E_RMS after initialisation and after each iteration.
     pub e_rms_history: Vec<f64>,
 }
@@ -357,6 +363,11 @@ pub fn solve_with_proposal(
     };
     let Some(size) = coarse::subsample_size(n, cfg.coarse_vertices, cfg.bones) else {
         let state = search(seq, cfg, proposal, progress)?;
+        let report = SolveReport {
+            set_aside_starts: state.set_aside.0,
+            set_aside_iterations: state.set_aside.1,
+            ..report
+        };
         return Ok(finish(seq, state, report, k_req, diag));
     };
     // 1-2 on a subsample, then 2 again on the full mesh from its rig.
@@ -376,6 +387,8 @@ pub fn solve_with_proposal(
     let report = SolveReport {
         coarse_vertices: sub_seq.vertices,
         coarse_iterations: coarse_state.iterations_done,
+        set_aside_starts: coarse_state.set_aside.0,
+        set_aside_iterations: coarse_state.set_aside.1,
         ..report
     };
     let influences = coarse::lift(&coarse_state.influences, &sub.nearest);
@@ -425,10 +438,50 @@ fn search(seq: &Sequence, cfg: &SolverConfig, proposal: Option<Proposal>, progre
             consider(labels, &mut starts, progress);
         }
     }
-    let mut state = successive_halving(seq, cfg, starts, diag, progress);
+    let (mut state, runners_up) = successive_halving(seq, cfg, starts, diag, progress);
     let left = limit.saturating_sub(state.iterations_done);
     alternate(seq, cfg, &mut state, left, true, diag, progress);
-    Ok(state)
+    Ok(continue_set_aside(seq, cfg, state, runners_up, diag, progress))
+}
+
+/// A solve that ended before its bound (its swap cycles stopped paying) hands the rest of
+/// the bound to the starts [`successive_halving`] set aside, best first, each going on
+/// while at least [`HALVING_GROWTH`] times its iterations so far are left; the best rig
+/// wins. The halving's ranking after 20 iterations is a weak guide where swaps decide the
+/// layout: on morphsphere at seed 2 the start it picked ended at E_RMS 0.60 after 213 of
+/// 740 iterations, and the one it set aside reached 0.26 alone.
+fn continue_set_aside(
+    seq: &Sequence,
+    cfg: &SolverConfig,
+    mut state: State,
+    set_aside: Vec<State>,
+    diag: f64,
+    progress: &mut dyn FnMut(Progress),
+) -> State {
+    let (n, t_count) = (seq.vertices, seq.frame_count);
+    let limit = cfg.iterations.limit(n, t_count);
+    let mut spent = state.iterations_done;
+    let mut continued = (0, 0);
+    for mut other in set_aside {
+        let left = limit.saturating_sub(spent).min(limit.saturating_sub(other.iterations_done));
+        if crate::metrics::e_rms_from_sum(state.err, n, t_count, diag) <= EXACT_E_RMS {
+            break;
+        }
+        if left < HALVING_GROWTH * other.iterations_done.max(1) {
+            continue;
+        }
+        let before = other.iterations_done;
+        other.progress_offset = spent.saturating_sub(before);
+        alternate(seq, cfg, &mut other, left, true, diag, progress);
+        spent += other.iterations_done - before;
+        continued.0 += 1;
+        continued.1 += other.iterations_done - before;
+        if other.err < state.err {
+            state = other;
+        }
+    }
+    state.set_aside = continued;
+    state
 }
 
 /// How much longer each round of [`successive_halving`] runs its survivors: to 4× the
@@ -443,8 +496,15 @@ const HALVING_GROWTH: usize = 4;
 /// iterations ended 40% worse after 60 than one it beat. Against picking the best pilot,
 /// over the same 28 solves (growth 2) it picked a better final rig in 12 (by up to 38%) and
 /// a worse one in 3 (by up to 6%).
-fn successive_halving(seq: &Sequence, cfg: &SolverConfig, mut starts: Vec<State>, diag: f64, progress: &mut dyn FnMut(Progress)) -> State {
+fn successive_halving(
+    seq: &Sequence,
+    cfg: &SolverConfig,
+    mut starts: Vec<State>,
+    diag: f64,
+    progress: &mut dyn FnMut(Progress),
+) -> (State, Vec<State>) {
     let limit = cfg.iterations.limit(seq.vertices, seq.frame_count);
+    let mut set_aside: Vec<State> = Vec::new();
     loop {
         let mut order: Vec<usize> = (0..starts.len()).collect();
         order.sort_by(|&a, &b| starts[a].err.total_cmp(&starts[b].err).then(a.cmp(&b)));
@@ -453,8 +513,12 @@ fn successive_halving(seq: &Sequence, cfg: &SolverConfig, mut starts: Vec<State>
         kept.sort_unstable();
         let mut slots: Vec<Option<State>> = starts.into_iter().map(Some).collect();
         starts = kept.iter().map(|&i| slots[i].take().expect("kept once")).collect();
+        // The later a start was set aside, the further it got: those of this round, best
+        // first, go before the earlier rounds'.
+        let dropped = order[keep..].iter().map(|&i| slots[i].take().expect("dropped once"));
+        set_aside.splice(0..0, dropped);
         if starts.len() == 1 {
-            return starts.pop().expect("one start");
+            return (starts.pop().expect("one start"), set_aside);
         }
         for state in starts.iter_mut() {
             let more = ((HALVING_GROWTH - 1) * state.iterations_done).min(limit.saturating_sub(state.iterations_done));
@@ -651,6 +715,11 @@ struct State {
     iterations_done: usize,
     history: Vec<f64>,
     reseeded: usize,
+    /// Added to `iterations_done` in progress events, so that the bar goes on counting
+    /// when a set-aside start takes over the rest of the bound.
+    progress_offset: usize,
+    /// Set-aside starts continued after this one's search, and their iterations.
+    set_aside: (usize, usize),
 }
 
 impl State {
@@ -673,6 +742,8 @@ impl State {
             iterations_done: 0,
             history: vec![crate::metrics::e_rms_from_sum(err, seq.vertices, seq.frame_count, diag)],
             reseeded: 0,
+            progress_offset: 0,
+            set_aside: (0, 0),
         }
     }
 }
@@ -775,7 +846,7 @@ fn alternate(
         state.iterations_done += 1;
         done += 1;
         progress(Progress::Iteration {
-            iteration: state.iterations_done,
+            iteration: state.progress_offset + state.iterations_done,
             of: limit,
             e_rms: next,
             vertices: n,

@@ -364,7 +364,10 @@ fn successive_halving_keeps_the_better_start_whatever_its_place() {
             vec![piloted(&one_part), piloted(&one_part), piloted(&segments)]
         };
         let best_err = starts.iter().map(|s| s.err).fold(f64::INFINITY, f64::min);
-        let picked = successive_halving(&seq, &cfg, starts, diag, &mut quiet);
+        let (picked, set_aside) = successive_halving(&seq, &cfg, starts, diag, &mut quiet);
+        // The last round's loser goes first: it ran longer than the first round's.
+        assert_eq!(set_aside.len(), 2);
+        assert!(set_aside[0].iterations_done > set_aside[1].iterations_done);
         assert!(picked.err <= best_err, "picked {} vs best start {best_err}", picked.err);
         let truth = State::from_labels(&seq, &segments, diag);
         assert!(
@@ -377,8 +380,66 @@ fn successive_halving_keeps_the_better_start_whatever_its_place() {
     // A single start is returned as it is.
     let alone = piloted(&segments);
     let (err, iterations) = (alone.err, alone.iterations_done);
-    let picked = successive_halving(&seq, &cfg, vec![alone], diag, &mut quiet);
+    let (picked, set_aside) = successive_halving(&seq, &cfg, vec![alone], diag, &mut quiet);
     assert_eq!((picked.err, picked.iterations_done), (err, iterations));
+    assert!(set_aside.is_empty());
+}
+
+#[test]
+fn a_solve_that_ends_early_hands_the_rest_of_its_bound_to_a_set_aside_start() {
+    let (rest, frames) = bending_cylinder(3, 30);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let cfg = SolverConfig {
+        bones: 3,
+        iterations: Iterations::Fixed(60),
+        ..Default::default()
+    };
+    let diag = seq.diagonal();
+    let segments: Vec<u32> = rest.iter().map(|p| (p.x as u32).min(2)).collect();
+    let run = |labels: &[u32], iterations: usize, swaps: bool| {
+        let mut s = State::from_labels(&seq, labels, diag);
+        alternate(&seq, &cfg, &mut s, iterations, swaps, diag, &mut quiet);
+        s
+    };
+    // One bone cannot swap, so its solve stops at its first stall, far short of 60.
+    let stuck = run(&vec![0u32; rest.len()], 60, true);
+    assert!(stuck.iterations_done < 20, "{} iterations", stuck.iterations_done);
+    let set_aside = run(&segments, 1, false);
+    let mut shown = Vec::new();
+    let picked = continue_set_aside(&seq, &cfg, stuck, vec![set_aside], diag, &mut |p| {
+        if let Progress::Iteration { iteration, .. } = p {
+            shown.push(iteration);
+        }
+    });
+    let stuck = run(&vec![0u32; rest.len()], 60, true);
+    assert!(picked.err < 0.1 * stuck.err, "{} vs the stuck solve's {}", picked.err, stuck.err);
+    assert_eq!((picked.k, picked.set_aside.0), (3, 1));
+    // The progress bar goes on from where the first solve stopped.
+    assert_eq!(shown.first().copied(), Some(stuck.iterations_done + 1));
+    assert!(shown.windows(2).all(|w| w[1] == w[0] + 1));
+
+    // An exact rig, or too little of the bound left, runs nothing more.
+    let still: Vec<[f32; 3]> = (0..2).flat_map(|_| rest.iter().map(|p| p.as_vec3().to_array())).collect();
+    let still = Sequence::new(&rest, &still).unwrap();
+    let exact = State::from_labels(&still, &vec![0u32; rest.len()], diag);
+    assert!(crate::metrics::e_rms_from_sum(exact.err, still.vertices, still.frame_count, diag) <= EXACT_E_RMS);
+    let mut events = 0;
+    let picked = continue_set_aside(
+        &still,
+        &cfg,
+        exact,
+        vec![State::from_labels(&still, &segments, diag)],
+        diag,
+        &mut |_| events += 1,
+    );
+    assert_eq!((picked.k, events), (1, 0));
+    let short = SolverConfig {
+        iterations: Iterations::Fixed(6),
+        ..cfg.clone()
+    };
+    let stuck = run(&vec![0u32; rest.len()], 60, true);
+    let picked = continue_set_aside(&seq, &short, stuck, vec![run(&segments, 2, false)], diag, &mut |_| events += 1);
+    assert_eq!((picked.k, events), (1, 0), "2 iterations done need 8 more left");
 }
 
 /// A three-segment bending cylinder labelled with bones 0 and 1 alternating on its first
