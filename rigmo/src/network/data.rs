@@ -56,12 +56,16 @@ pub fn farthest_points(points: &[[f32; 3]], count: usize) -> Vec<u32> {
     let d2 = |a: [f32; 3], b: [f32; 3]| (0..3).map(|c| (a[c] - b[c]) * (a[c] - b[c])).sum::<f32>();
     let mut chosen = vec![0u32];
     let mut dist: Vec<f32> = points.iter().map(|p| d2(*p, points[0])).collect();
+    // A chosen point is never chosen again, even where the rest all share chosen
+    // positions (seams, welded copies): then the lowest unchosen index goes next.
+    dist[0] = f32::NEG_INFINITY;
     while chosen.len() < count {
         let (best, _) = dist
             .iter()
             .enumerate()
-            .fold((0, -1.0f32), |acc, (i, &d)| if d > acc.1 { (i, d) } else { acc });
+            .fold((0, f32::NEG_INFINITY), |acc, (i, &d)| if d > acc.1 { (i, d) } else { acc });
         chosen.push(best as u32);
+        dist[best] = f32::NEG_INFINITY;
         for (i, p) in points.iter().enumerate() {
             dist[i] = dist[i].min(d2(*p, points[best]));
         }
@@ -352,4 +356,31 @@ pub fn generate_sequence_at(rng: &mut Rng, points: usize, frames: usize, tempo: 
         }
     }
     out
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn farthest_points_spread_first_and_never_repeat_where_positions_coincide() {
+        // Six distinct positions, four of them with copies (as at welded seams).
+        let distinct = [
+            [0.0, 0.0, 0.0],
+            [1.0, 0.0, 0.0],
+            [0.0, 1.0, 0.0],
+            [0.0, 0.0, 1.0],
+            [1.0, 1.0, 0.0],
+            [0.5, 0.5, 0.5],
+        ];
+        let points: Vec<[f32; 3]> = distinct.iter().chain(distinct[..4].iter()).copied().collect();
+        let picked = farthest_points(&points, 9);
+        let mut unique = picked.clone();
+        unique.sort_unstable();
+        unique.dedup();
+        assert_eq!(unique.len(), 9, "{picked:?}");
+        // Every distinct position is taken before any copy.
+        let first: Vec<[f32; 3]> = picked[..6].iter().map(|&i| points[i as usize]).collect();
+        assert!(distinct.iter().all(|p| first.contains(p)), "{picked:?}");
+    }
 }
