@@ -460,13 +460,14 @@ fn continue_set_aside(
 ) -> State {
     let (n, t_count) = (seq.vertices, seq.frame_count);
     let limit = cfg.iterations.limit(n, t_count);
-    let mut spent = state.iterations_done;
-    let mut continued = (0, 0);
+    let picked_done = state.iterations_done;
+    let mut spent = picked_done;
+    let mut continued = 0;
     for mut other in set_aside {
-        let left = limit.saturating_sub(spent).min(limit.saturating_sub(other.iterations_done));
         if crate::metrics::e_rms_from_sum(state.err, n, t_count, diag) <= EXACT_E_RMS {
             break;
         }
+        let left = limit.saturating_sub(spent).min(limit.saturating_sub(other.iterations_done));
         if left < HALVING_GROWTH * other.iterations_done.max(1) {
             continue;
         }
@@ -474,13 +475,12 @@ fn continue_set_aside(
         other.progress_offset = spent.saturating_sub(before);
         alternate(seq, cfg, &mut other, left, true, diag, progress);
         spent += other.iterations_done - before;
-        continued.0 += 1;
-        continued.1 += other.iterations_done - before;
+        continued += 1;
         if other.err < state.err {
             state = other;
         }
     }
-    state.set_aside = continued;
+    state.set_aside = (continued, spent - picked_done);
     state
 }
 
