@@ -165,7 +165,7 @@ pub struct SettingsArgs {
     /// Influences per vertex (1-4). [default: 4]
     #[arg(long)]
     pub max_influences: Option<usize>,
-    /// Maximum solver iterations, or auto: as many as 3e8 vertex-frame-iterations allow, from 100 to 1000 (1000 for a 300,000-vertex-frame sequence, 100 from 3,000,000 up; at most about 14-26 s of solving on 2 cores). A start's solve stops earlier where moving bones has stopped paying (see --tolerance); the rest of the bound then goes to the starts set aside (see --restarts). [default: auto]
+    /// Maximum solver iterations, or auto: as many as 3e8 vertex-frame-iterations allow, from 100 to 1000 (1000 for a 300,000-vertex-frame sequence, 100 from 3,000,000 up; up to there at most about 14-26 s of solving on 2 cores, beyond it longer: 60 s for 40,000 vertices × 500 frames). A start's solve stops earlier where moving bones has stopped paying (see --tolerance); the rest of the bound then goes to the starts set aside (see --restarts). [default: auto]
     #[arg(long, value_name = "N|auto")]
     pub iterations: Option<rigmo::Iterations>,
     /// When the solve stops: at a stall, E_RMS improving by less than this fraction for --patience iterations. Before that, a stall at 10× this moves the least useful bone to the region that holds the most error and the solve goes on (with 8 or more iterations left); each move that does not beat the pace of the descent before it sends the solve back to its best rig, divides the stall level by √10 and sends the next move to the next-worst region. When the level falls below this, the solve stops if these moves did not improve its best rig, and starts them again from 10× if they did. [default: 0.001]

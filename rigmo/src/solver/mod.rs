@@ -91,8 +91,10 @@ pub enum Iterations {
 /// The work `Iterations::Auto` spends, in vertices × frames × iterations. A solve costs
 /// 47-86 ns per vertex-frame-iteration on the 2-core development machine (K = 32,
 /// measured on the shared sequences and 10,000- and 40,000-vertex synthetic ones), so this
-/// caps an automatic solve at roughly 14-26 s there, whatever the mesh (morphsphere's 740
-/// iterations took 14 s). The alternation keeps gaining long after 100 iterations where
+/// caps an automatic solve at roughly 14-26 s there up to the 3,000,000 vertex-frames where
+/// [`AUTO_ITERATIONS_MIN`] takes over (morphsphere's 740 iterations took 14 s); beyond, the
+/// 100 iterations take longer (60 s and 486 MB for a 40,000-vertex, 500-frame sheet from
+/// `tools/large_caches.py sheet DIR --frames 500`, session 14). The alternation keeps gaining long after 100 iterations where
 /// its bone swaps still pay: against a fixed 100, this lowered E_RMS by 12% in geometric
 /// mean over 11 non-exact shared sequences and a 10,000-vertex soft body (fox_walk by
 /// 40%, morphsphere by 47%) for 1.97× the time, and raised it on none: a longer solve
