@@ -13,6 +13,13 @@
 #                                              OBJ folder rigmo writes itself (rigmo cache),
 #                                              every animated glTF morph file (truth: rigmo
 #                                              cache of the same file), every Alembic file
+#        tools/check-shared.sh --blender [SEQUENCE...]
+#                                              sequences -> .glb, with and without --quantize,
+#                                              played back in Blender as a real client
+#                                              (score --blender; needs `blender` on PATH,
+#                                              e.g. apt-get install blender python3-numpy);
+#                                              fails where Blender and the judge's own
+#                                              evaluator disagree
 set -euo pipefail
 cd "$(dirname "$0")/.."
 shared=../shared
@@ -26,6 +33,37 @@ cargo build --release -q
 rigmo=./target/release/rigmo
 out=$(mktemp -d)
 trap 'rm -rf "$out"' EXIT
+
+if [ "${1:-}" = --blender ]; then
+  shift
+  command -v blender > /dev/null || { echo "--blender needs blender on PATH (apt-get install blender python3-numpy)" >&2; exit 2; }
+  seqs=("$@")
+  [ ${#seqs[@]} -gt 0 ] || seqs=($(ls "$shared/data/sequences"))
+  printf '%-36s %12s %12s\n' input "score E_RMS" "Blender E_RMS"
+  for s in "${seqs[@]}"; do
+    truth=$shared/data/sequences/$s
+    fps=$(python3 -c "import json,sys;print(json.load(open(sys.argv[1]))['fps'])" "$truth/meta.json")
+    for variant in plain quantize; do
+      extra=()
+      [ $variant = quantize ] && extra=(--quantize)
+      "$rigmo" convert "$truth/anim.pc2" --fps "$fps" "${extra[@]}" -q -o "$out/$s.$variant.glb" > /dev/null
+      "$venv/bin/python" "$shared/tools/score" --truth "$truth" --gltf "$out/$s.$variant.glb" --blender --json > "$out/$s.$variant.json" || true
+      python3 - "$out/$s.$variant.json" "$s ($variant)" <<'PY'
+import json, sys
+g = json.load(open(sys.argv[1]))["gltf"]
+v, m, b = g["validator"], g["numpy"], g.get("blender", {})
+if "E_RMS" not in b:
+    sys.exit(f"{sys.argv[2]}: Blender gave no result: {b}")
+print(f"{sys.argv[2]:36s} {m['E_RMS']:12.4f} {b['E_RMS']:12.4f}")
+if v.get("numErrors") or v.get("numWarnings"):
+    sys.exit(f"{sys.argv[2]}: glTF-Validator reported problems: {v['messages']}")
+if abs(b["E_RMS"] - m["E_RMS"]) > 1e-3 + 1e-3 * m["E_RMS"]:
+    sys.exit(f"{sys.argv[2]}: Blender's E_RMS {b['E_RMS']} disagrees with the judge's {m['E_RMS']}")
+PY
+    done
+  done
+  exit 0
+fi
 
 # Each job: LABEL|INPUT|TRUTH_DIR|GLTF_EXT|USD_EXT|EXTRA_ARGS
 jobs=()

@@ -194,7 +194,7 @@ pub struct SettingsArgs {
     #[arg(long)]
     pub jobs: Option<usize>,
     /// glTF: KHR_mesh_quantization (16-bit positions, 8-bit normals) and 16-bit rotation
-    /// keys; adds less than 0.02 to E_RMS (0.005 at most on the golden cases).
+    /// keys; adds less than 0.02 to E_RMS (0.006 at most on the golden cases; Blender imports it as other clients do).
     #[arg(long)]
     pub quantize: bool,
     /// Solver initialisation: auto (the clustering restarts and the RigMo network's

@@ -106,6 +106,24 @@ fn run_case(name: &str) -> anyhow::Result<()> {
         },
     );
     assert!(q.len() < glb.len(), "{name}: quantised file is not smaller");
+    // Blender's importer drops any scale in an inverse bind matrix (its edit bones have
+    // none), so the dequantisation must not be there: every one is a pure translation.
+    let g = gltf::Gltf::from_slice_without_validation(&q)?;
+    let buffers = gltf::import_buffers(&g.document, None, g.blob.clone())?;
+    let skin = g.document.skins().next().expect("a skin");
+    let ibms: Vec<[[f32; 4]; 4]> = skin
+        .reader(|b| buffers.get(b.index()).map(|d| &d.0[..]))
+        .read_inverse_bind_matrices()
+        .expect("inverse bind matrices")
+        .collect();
+    for (j, m) in ibms.iter().enumerate() {
+        for (c, col) in m.iter().take(3).enumerate() {
+            for (r, v) in col.iter().enumerate() {
+                let want = if r == c { 1.0 } else { 0.0 };
+                assert_eq!(*v, want, "{name}: joint {j}'s inverse bind matrix has [{c}][{r}] = {v}");
+            }
+        }
+    }
     let eq = e_rms(&mesh.frames, mesh.vertices, &evaluate_glb(&q)?);
     assert!(
         (eq - e).abs() <= rigmo_converter::writers::gltf::QUANTIZE_E_RMS_BOUND,

@@ -42,15 +42,17 @@ impl WeightEncoding {
 pub struct GltfOptions {
     pub weights: WeightEncoding,
     pub generator: String,
-    /// KHR_mesh_quantization: 16-bit positions (dequantisation folded into the inverse bind
-    /// matrices, since a skinned mesh node's own transform is ignored), 8-bit normals, and
-    /// 16-bit normalised rotation keys (core glTF). Adds at most half a 1/65535 step of the
-    /// bounding box per axis and ~1.5e-5 rad per rotation; see `QUANTIZE_E_RMS_BOUND`.
+    /// KHR_mesh_quantization: 16-bit normalised positions (one step, 1/65535 of the bounding
+    /// box's longest side, for all axes; the dequantisation is a constant scale on every bone
+    /// node, since a skinned mesh node's own transform is ignored and Blender drops scale from
+    /// inverse bind matrices), 8-bit normals, and 16-bit normalised rotation keys (core glTF).
+    /// Adds at most half a step per axis and ~1.5e-5 rad per rotation; see
+    /// `QUANTIZE_E_RMS_BOUND`.
     pub quantize: bool,
 }
 
 /// What `--quantize` may add to E_RMS (×1000/diagonal), measured by the tests on every
-/// golden case (it added at most 0.005 there: the 16-bit position grid and the rotation keys).
+/// golden case (it added at most 0.006 there: the 16-bit position grid and the rotation keys).
 pub const QUANTIZE_E_RMS_BOUND: f64 = 0.02;
 
 const SHORT: u32 = 5122;
@@ -213,8 +215,9 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
 
     // Mesh.
     let positions: Vec<f32> = mesh.rest().iter().flatten().copied().collect();
-    // Quantised positions: q = round((p - lo) / step) in 0..=65535, p = D q.
-    let mut dequantize = Rigid::IDENTITY.to_cols_array_4x4().map(|v| v as f32);
+    // Quantised positions: q = round((p - lo) / step) in 0..=65535, p = lo + step q, one
+    // step for all three axes (see the skin below for why).
+    let mut dequant: Option<(DVec3, f64)> = None;
     let (pos_acc, nrm_acc) = if opts.quantize {
         let mut lo = [f32::INFINITY; 3];
         let mut hi = [f32::NEG_INFINITY; 3];
@@ -224,9 +227,8 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
                 hi[c] = hi[c].max(p[c]);
             }
         }
-        let step: Vec<f32> = (0..3)
-            .map(|c| if hi[c] > lo[c] { (hi[c] - lo[c]) / 65535.0 } else { 1.0 })
-            .collect();
+        let extent = (0..3).map(|c| hi[c] - lo[c]).fold(0.0f32, f32::max);
+        let step = [if extent > 0.0 { extent / 65535.0 } else { 1.0 }; 3];
         let mut bytes = Vec::with_capacity(n * 8);
         let (mut qlo, mut qhi) = ([u16::MAX; 3], [0u16; 3]);
         for p in mesh.rest() {
@@ -239,12 +241,10 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
             bytes.extend_from_slice(&[0, 0]);
         }
         let pv = b.view_strided(&bytes, 8, Some(ARRAY_BUFFER));
-        let pos = b.accessor(pv, UNSIGNED_SHORT, n, "VEC3", false, None);
+        let pos = b.accessor(pv, UNSIGNED_SHORT, n, "VEC3", true, None);
         b.accessors[pos]["min"] = json!(qlo);
         b.accessors[pos]["max"] = json!(qhi);
-        dequantize = [
-            step[0], 0.0, 0.0, 0.0, 0.0, step[1], 0.0, 0.0, 0.0, 0.0, step[2], 0.0, lo[0], lo[1], lo[2], 1.0,
-        ];
+        dequant = Some((DVec3::new(lo[0] as f64, lo[1] as f64, lo[2] as f64), (step[0] * 65535.0) as f64));
         let mut nb = Vec::with_capacity(n * 4);
         for nrm in vertex_normals(rest, &mesh.triangles) {
             for c in nrm {
@@ -315,13 +315,21 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
     }
 
     // Skin: joint 0 = root (bind = identity), joint k+1 = bone k bound at its Gaussian centre.
-    // With quantised positions every inverse bind matrix also dequantises: IBM_k · D.
-    let d = glam::Mat4::from_cols_array(&dequantize);
+    // Quantised positions need the dequantisation D = T(lo)·S(step) in every skinning
+    // matrix. It goes into the bone nodes, not the inverse bind matrices: Blender's importer
+    // drops any scale in those (edit bones have none), which moved the mesh by 0.1-2.6 in
+    // E_RMS. With the bind at the centre in quantised units, c' = (c − lo) / step, the bone
+    // node is the unquantised one with a constant uniform scale: T_local·T(c)·S(step)·T(−c')
+    // = T_local·T(lo)·S(step). A uniform scale commutes with the rotation Blender puts
+    // between its bones and the nodes, so it stays a plain scale there.
+    let bind_center = |c: DVec3| match dequant {
+        Some((lo, step)) => (c - lo) / step,
+        None => c,
+    };
     let mut ibm = Vec::with_capacity((k + 1) * 16);
-    ibm.extend(d.to_cols_array());
+    ibm.extend(Rigid::IDENTITY.to_cols_array_4x4().map(|v| v as f32));
     for bone in &rig.bones {
-        let m = glam::DMat4::from_cols_array(&Rigid::translation(-bone.center).to_cols_array_4x4()) * d.as_dmat4();
-        ibm.extend(m.to_cols_array().iter().map(|v| *v as f32));
+        ibm.extend(Rigid::translation(-bind_center(bone.center)).to_cols_array_4x4().map(|v| v as f32));
     }
     let ibm_acc = b.floats(&ibm, "MAT4", None, false);
 
@@ -370,6 +378,10 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
                 "rotation": [r.x, r.y, r.z, r.w],
             }}},
         }));
+        if let Some((_, step)) = dequant {
+            let s = step as f32;
+            nodes[j + 2]["scale"] = json!([s, s, s]);
+        }
     }
 
     let mut doc = json!({

@@ -122,7 +122,7 @@ pub fn tmp(prefix: &str, name: &str) -> PathBuf {
 }
 
 /// POSITION as stored: float, or the integer types KHR_mesh_quantization allows (read as
-/// plain numbers; the dequantisation lives in the inverse bind matrices), honouring
+/// plain numbers; the dequantisation lives in the bone nodes' scale), honouring
 /// byteStride.
 pub fn read_positions_any(prim: &gltf::Primitive, buffers: &[gltf::buffer::Data]) -> anyhow::Result<Vec<[f32; 3]>> {
     use gltf::accessor::DataType;
