@@ -215,8 +215,9 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
 
     // Mesh.
     let positions: Vec<f32> = mesh.rest().iter().flatten().copied().collect();
-    // Quantised positions: q = round((p - lo) / step) in 0..=65535, p = lo + step q, one
-    // step for all three axes (see the skin below for why).
+    // Quantised positions: q = round((p - lo) / step) in 0..=65535, one step for all three
+    // axes (see the skin below for why). Read as normalised, u = q / 65535 and
+    // p = lo + size·u, with size = 65535·step: `dequant` holds (lo, size).
     let mut dequant: Option<(DVec3, f64)> = None;
     let (pos_acc, nrm_acc) = if opts.quantize {
         let mut lo = [f32::INFINITY; 3];
@@ -228,12 +229,12 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
             }
         }
         let extent = (0..3).map(|c| hi[c] - lo[c]).fold(0.0f32, f32::max);
-        let step = [if extent > 0.0 { extent / 65535.0 } else { 1.0 }; 3];
+        let step = if extent > 0.0 { extent / 65535.0 } else { 1.0 };
         let mut bytes = Vec::with_capacity(n * 8);
         let (mut qlo, mut qhi) = ([u16::MAX; 3], [0u16; 3]);
         for p in mesh.rest() {
             for c in 0..3 {
-                let q = (((p[c] - lo[c]) / step[c]).round()).clamp(0.0, 65535.0) as u16;
+                let q = (((p[c] - lo[c]) / step).round()).clamp(0.0, 65535.0) as u16;
                 qlo[c] = qlo[c].min(q);
                 qhi[c] = qhi[c].max(q);
                 bytes.extend_from_slice(&q.to_le_bytes());
@@ -244,7 +245,7 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
         let pos = b.accessor(pv, UNSIGNED_SHORT, n, "VEC3", true, None);
         b.accessors[pos]["min"] = json!(qlo);
         b.accessors[pos]["max"] = json!(qhi);
-        dequant = Some((DVec3::new(lo[0] as f64, lo[1] as f64, lo[2] as f64), (step[0] * 65535.0) as f64));
+        dequant = Some((DVec3::new(lo[0] as f64, lo[1] as f64, lo[2] as f64), (step * 65535.0) as f64));
         let mut nb = Vec::with_capacity(n * 4);
         for nrm in vertex_normals(rest, &mesh.triangles) {
             for c in nrm {
@@ -315,15 +316,15 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
     }
 
     // Skin: joint 0 = root (bind = identity), joint k+1 = bone k bound at its Gaussian centre.
-    // Quantised positions need the dequantisation D = T(lo)·S(step) in every skinning
+    // Quantised positions need the dequantisation D = T(lo)·S(size) in every skinning
     // matrix. It goes into the bone nodes, not the inverse bind matrices: Blender's importer
-    // drops any scale in those (edit bones have none), which moved the mesh by 0.1-2.6 in
-    // E_RMS. With the bind at the centre in quantised units, c' = (c − lo) / step, the bone
-    // node is the unquantised one with a constant uniform scale: T_local·T(c)·S(step)·T(−c')
-    // = T_local·T(lo)·S(step). A uniform scale commutes with the rotation Blender puts
+    // drops any scale in those (edit bones have none), which moved the mesh by up to 2.5 in
+    // E_RMS. With the bind at the centre in decoded units, c' = (c − lo) / size, the bone
+    // node is the unquantised one with a constant uniform scale: T_local·T(c)·S(size)·T(−c')
+    // = T_local·T(lo)·S(size). A uniform scale commutes with the rotation Blender puts
     // between its bones and the nodes, so it stays a plain scale there.
     let bind_center = |c: DVec3| match dequant {
-        Some((lo, step)) => (c - lo) / step,
+        Some((lo, size)) => (c - lo) / size,
         None => c,
     };
     let mut ibm = Vec::with_capacity((k + 1) * 16);
@@ -378,8 +379,8 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
                 "rotation": [r.x, r.y, r.z, r.w],
             }}},
         }));
-        if let Some((_, step)) = dequant {
-            let s = step as f32;
+        if let Some((_, size)) = dequant {
+            let s = size as f32;
             nodes[j + 2]["scale"] = json!([s, s, s]);
         }
     }

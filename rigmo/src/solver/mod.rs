@@ -94,13 +94,13 @@ pub enum Iterations {
 /// caps an automatic solve at roughly 14-26 s there up to the 3,000,000 vertex-frames where
 /// [`AUTO_ITERATIONS_MIN`] takes over (morphsphere's 740 iterations took 14 s); beyond, the
 /// 100 iterations take longer (60 s and 486 MB for a 40,000-vertex, 500-frame sheet from
-/// `tools/large_caches.py sheet DIR --frames 500`, session 14). The alternation keeps gaining long after 100 iterations where
-/// its bone swaps still pay: against a fixed 100, this lowered E_RMS by 12% in geometric
-/// mean over 11 non-exact shared sequences and a 10,000-vertex soft body (fox_walk by
-/// 40%, morphsphere by 47%) for 1.97× the time, and raised it on none: a longer solve
-/// follows the same descent until the last iterations of the shorter one (which stop
-/// re-seeding and swapping), and the best rig is kept. The tolerance still ends
-/// converged solves early (session-10 note on issue 6).
+/// `tools/large_caches.py sheet DIR --frames 500`, session 14). The alternation keeps
+/// gaining long after 100 iterations where its bone swaps still pay: against a fixed 100,
+/// this lowered E_RMS by 12% in geometric mean over 11 non-exact shared sequences and a
+/// 10,000-vertex soft body (fox_walk by 40%, morphsphere by 47%) for 1.97× the time, and
+/// raised it on none: a longer solve follows the same descent until the last iterations
+/// of the shorter one (which stop re-seeding and swapping), and the best rig is kept. The
+/// tolerance still ends converged solves early (session-10 note on issue 6).
 pub const AUTO_ITERATION_WORK: f64 = 3e8;
 /// Fewest iterations `auto` allows: the fixed default before it, which large sequences keep.
 pub const AUTO_ITERATIONS_MIN: usize = 100;
