@@ -287,6 +287,111 @@ fn reassign(seq: &Sequence, samples: &[usize], motions: &[Rigid], kc: usize, lab
         .sum()
 }
 
+/// For each vertex, the cluster other than its own whose motion fits it best, and its
+/// trajectory error under that motion (`u32::MAX` and infinity where there is no other).
+fn runner_up(seq: &Sequence, samples: &[usize], motions: &[Rigid], kc: usize, labels: &[u32]) -> Vec<(u32, f64)> {
+    let packed = PackedMotions::new(motions, kc, samples.len());
+    let rows = rank_block_rows(samples.len());
+    labels
+        .par_chunks(rows)
+        .enumerate()
+        .map_init(
+            || (Vec::new(), Vec::new()),
+            |(traj, scores), (block, labels)| {
+                let first = block * rows;
+                packed.rank_scores(seq, samples, first, labels.len(), traj, scores);
+                labels
+                    .iter()
+                    .enumerate()
+                    .map(|(r, &own)| {
+                        let mut best = (f64::INFINITY, u32::MAX);
+                        for (c, &score) in scores[r * kc..(r + 1) * kc].iter().enumerate() {
+                            if c as u32 != own && score < best.0 {
+                                best = (score, c as u32);
+                            }
+                        }
+                        match best.1 {
+                            u32::MAX => (u32::MAX, f64::INFINITY),
+                            c => (c, trajectory_error(seq, samples, motions, kc, c as usize, first + r)),
+                        }
+                    })
+                    .collect::<Vec<_>>()
+            },
+        )
+        .flatten()
+        .collect()
+}
+
+/// Merge-and-split exchanges tried on one partition at most.
+const EXCHANGE_TRIALS: usize = 16;
+
+/// Local search over a partition into `kc` parts: the part whose vertices the other parts'
+/// motions explain at the least added error is dissolved into them, and the worst-fit part
+/// is split in its place; the exchange is kept when the partition, after Lloyd iterations,
+/// fits the sampled frames better, and the search stops at the first that does not.
+/// Lloyd iterations never merge parts that move alike (a vertex only moves for a real
+/// gain), so a partition drawn from the rest shape (the RigMo network's bones) can spend
+/// several parts on one rigid piece while another piece is left with one part.
+pub fn exchange_parts(seq: &Sequence, samples: &[usize], mut labels: Vec<u32>, kc: usize, seed: u64) -> Vec<u32> {
+    if kc < 3 {
+        return labels;
+    }
+    let n = seq.vertices;
+    let diag = seq.diagonal();
+    let exact = (1e-6 * diag).powi(2) * samples.len() as f64;
+    let (mut kc_now, mut motions) = lloyd(seq, samples, &mut labels, kc);
+    let mut errors = vertex_errors(seq, samples, &motions, kc_now, &labels);
+    let mut total: f64 = errors.iter().sum();
+    for trial in 0..EXCHANGE_TRIALS {
+        if kc_now < 3 || total <= exact * n as f64 {
+            break;
+        }
+        let others = runner_up(seq, samples, &motions, kc_now, &labels);
+        let mut dissolve_cost = vec![0.0; kc_now];
+        let mut part_err = vec![0.0; kc_now];
+        let mut size = vec![0usize; kc_now];
+        for i in 0..n {
+            let c = labels[i] as usize;
+            dissolve_cost[c] += others[i].1 - errors[i];
+            part_err[c] += errors[i];
+            size[c] += 1;
+        }
+        let cheapest = (0..kc_now)
+            .min_by(|&a, &b| dissolve_cost[a].total_cmp(&dissolve_cost[b]).then(a.cmp(&b)))
+            .expect("kc >= 3");
+        let worst = (0..kc_now)
+            .filter(|&c| c != cheapest && size[c] >= 2 && part_err[c] > exact * size[c] as f64)
+            .max_by(|&a, &b| part_err[a].total_cmp(&part_err[b]).then(b.cmp(&a)));
+        // Dissolving costs at least what the split can win back only when the split part
+        // holds no more error than that.
+        let Some(worst) = worst.filter(|&c| part_err[c] > dissolve_cost[cheapest]) else {
+            break;
+        };
+        let mut trial_labels = labels.clone();
+        for i in 0..n {
+            if labels[i] as usize == cheapest {
+                trial_labels[i] = others[i].0;
+            }
+        }
+        split(
+            seq,
+            &errors,
+            &mut trial_labels,
+            worst as u32,
+            cheapest as u32,
+            seed.wrapping_add(trial as u64),
+        );
+        let (trial_kc, trial_motions) = lloyd(seq, samples, &mut trial_labels, kc_now);
+        let trial_errors = vertex_errors(seq, samples, &trial_motions, trial_kc, &trial_labels);
+        let trial_total: f64 = trial_errors.iter().sum();
+        if trial_kc < kc_now || !(trial_total < total * (1.0 - 1e-6)) {
+            break;
+        }
+        (labels, kc_now, motions, errors, total) = (trial_labels, trial_kc, trial_motions, trial_errors, trial_total);
+    }
+    labels
+}
+
 /// Renumbers labels to 0..K' after clusters emptied, keeping their order.
 fn compact(labels: &mut [u32], kc: usize) -> usize {
     let mut used = vec![false; kc];
@@ -340,6 +445,72 @@ fn splitmix(mut x: u64) -> u64 {
 mod tests {
     use super::*;
     use glam::DQuat;
+
+    /// Four rigid blocks of 27 points, each with its own motion: [T·N] positions.
+    fn four_blocks(frames: usize) -> (Vec<DVec3>, Vec<[f32; 3]>) {
+        let mut rest = Vec::new();
+        for b in 0..4 {
+            for (x, y, z) in (0..27).map(|j| (j % 3, (j / 3) % 3, j / 9)) {
+                rest.push(DVec3::new(4.0 * b as f64 + x as f64, y as f64, z as f64));
+            }
+        }
+        let mut out = Vec::new();
+        for t in 0..frames {
+            for (i, p) in rest.iter().enumerate() {
+                let b = (i / 27) as f64;
+                let a = 0.1 * t as f64 * (b + 1.0);
+                let m = Rigid::from_quat_trans(
+                    DQuat::from_euler(glam::EulerRot::XYZ, a, 0.5 * a * (b - 1.5), 0.3 * a),
+                    DVec3::new(a.sin() * b, a.cos() - 1.0, 0.2 * a * b),
+                );
+                let q = m.apply(*p);
+                out.push([q.x as f32, q.y as f32, q.z as f32]);
+            }
+        }
+        (rest, out)
+    }
+
+    #[test]
+    fn exchange_moves_a_part_from_a_split_block_to_two_merged_ones() {
+        let (rest, frames) = four_blocks(12);
+        let seq = Sequence::new(&rest, &frames).unwrap();
+        let samples: Vec<usize> = (0..seq.frame_count).collect();
+        // Block 0 in two parts, block 1 in one, blocks 2 and 3 sharing one: no exchange
+        // of single vertices (Lloyd) can fix that, one merge and one split can.
+        let labels: Vec<u32> = (0..seq.vertices)
+            .map(|i| match i / 27 {
+                0 => (i % 2) as u32,
+                1 => 2,
+                _ => 3,
+            })
+            .collect();
+        let total = |labels: &[u32]| {
+            let motions = fit(&seq, &samples, labels, 4);
+            vertex_errors(&seq, &samples, &motions, 4, labels).iter().sum::<f64>()
+        };
+        let before = total(&labels);
+        let after_labels = exchange_parts(&seq, &samples, labels, 4, 0);
+        let after = total(&after_labels);
+        assert!(before > 1.0, "the start must be a poor fit: {before}");
+        assert!(after < 1e-8 * before, "{before} -> {after}");
+        for b in 0..4 {
+            let block = &after_labels[27 * b..27 * (b + 1)];
+            assert!(block.iter().all(|&l| l == block[0]), "block {b}: {block:?}");
+        }
+        let mut firsts: Vec<u32> = (0..4).map(|b| after_labels[27 * b]).collect();
+        firsts.sort_unstable();
+        firsts.dedup();
+        assert_eq!(firsts.len(), 4, "{after_labels:?}");
+    }
+
+    #[test]
+    fn exchange_keeps_an_exact_partition() {
+        let (rest, frames) = four_blocks(12);
+        let seq = Sequence::new(&rest, &frames).unwrap();
+        let samples: Vec<usize> = (0..seq.frame_count).collect();
+        let labels: Vec<u32> = (0..seq.vertices).map(|i| (i / 27) as u32).collect();
+        assert_eq!(exchange_parts(&seq, &samples, labels.clone(), 4, 0), labels);
+    }
 
     #[test]
     fn packed_ranking_differs_from_the_trajectory_error_by_a_per_vertex_constant() {

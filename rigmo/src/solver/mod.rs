@@ -668,8 +668,16 @@ fn check_labels(seq: &Sequence, labels: &[u32], k: usize) -> Result<(), RigError
 }
 
 /// A proposed partition into `k` parts, brought to the requested bone count (extra parts
-/// merge into their neighbours, missing ones come from splitting) and refined by the
-/// motion (Lloyd moves).
+/// merge into their neighbours, missing ones come from splitting), refined by the motion
+/// (Lloyd moves), then by merge-and-split exchanges ([`init::exchange_parts`]): a
+/// partition drawn from the rest shape spends parts on pieces that move as one. On the 10
+/// shared sequences that are not exact, the exchanges halved the network start's E_RMS
+/// before any solver iteration on fox_walk (1.048 to 0.487) and faerie_md2 (3.017 to
+/// 1.897); after the solve, `--init network` ended at 0.988× the E_RMS in geometric mean
+/// in 0.84× the time, and the default `--init auto` at 1.000× (session-15 note on issue
+/// 6). Clustering starts are not exchanged: their parts come from splitting the worst fit
+/// already, and exchanging them too left the default at 1.003× on the shared sequences
+/// and 1.010× and 1.034× (seeds 0, 1) on five meshes of 8,640-40,000 vertices.
 fn partition_start(
     seq: &Sequence,
     cfg: &SolverConfig,
@@ -684,7 +692,9 @@ fn partition_start(
         init::merge_smallest(seq.rest, &mut labels, k, target);
         k = target;
     }
-    init::cluster_from(seq, samples, labels, k, target, cfg.seed, progress)
+    let labels = init::cluster_from(seq, samples, labels, k, target, cfg.seed, progress);
+    let kc = labels.iter().copied().max().map_or(1, |m| m as usize + 1);
+    init::exchange_parts(seq, samples, labels, kc, cfg.seed)
 }
 
 /// The alternation from a given start, then [`finish`]: the part the solves from a given
