@@ -177,10 +177,19 @@ impl<'de> serde::Deserialize<'de> for Iterations {
     }
 }
 
+/// Longest run of the inner dimension one matrix-kernel call sums over. gemm splits a
+/// longer one into blocks sized from the CPU's L1 cache (never below 512), and the blocks
+/// decide the order of the additions, so without this cap a sequence of more than 170
+/// frames (the weight step's inner dimension is 3T) could give other bytes on a CPU with
+/// another cache.
+const MAX_INNER_RUN: usize = 512;
+
 /// `dst = lhs · rhs` in f64 with `lhs` [rows, inner] row-major and `rhs` [inner, cols]:
 /// row-major, or with `rhs_transposed` the transpose of a row-major [cols, inner]. `dst`
 /// is resized to [rows, cols] row-major. Single-threaded: callers run it per fixed-size
-/// block of vertices in parallel, so the result does not depend on the thread count.
+/// block of vertices in parallel, so the result does not depend on the thread count. The
+/// inner dimension is summed in equal runs of at most [`MAX_INNER_RUN`], added in order,
+/// so it does not depend on the CPU's cache sizes either.
 pub(crate) fn block_product(dst: &mut Vec<f64>, lhs: &[f64], rhs: &[f64], rows: usize, inner: usize, cols: usize, rhs_transposed: bool) {
     assert!(
         lhs.len() >= rows * inner && rhs.len() >= inner * cols,
@@ -189,30 +198,39 @@ pub(crate) fn block_product(dst: &mut Vec<f64>, lhs: &[f64], rhs: &[f64], rows: 
     dst.clear();
     dst.resize(rows * cols, 0.0);
     let (rhs_cs, rhs_rs) = if rhs_transposed { (inner as isize, 1) } else { (1, cols as isize) };
-    // SAFETY: the lengths were checked above against the strides given, and `dst` is a
-    // separate, live buffer of exactly rows×cols elements.
-    unsafe {
-        gemm::gemm(
-            rows,
-            cols,
-            inner,
-            dst.as_mut_ptr(),
-            1,
-            cols as isize,
-            false,
-            lhs.as_ptr(),
-            1,
-            inner as isize,
-            rhs.as_ptr(),
-            rhs_cs,
-            rhs_rs,
-            0.0,
-            1.0,
-            false,
-            false,
-            false,
-            gemm::Parallelism::None,
-        );
+    let runs = inner.div_ceil(MAX_INNER_RUN).max(1);
+    let run = inner.div_ceil(runs);
+    let mut start = 0;
+    while start < inner {
+        let len = run.min(inner - start);
+        let rhs_offset = if rhs_transposed { start } else { start * cols };
+        // SAFETY: the lengths were checked above against the strides given; this run reads
+        // columns start..start+len of `lhs` and the matching rows of `rhs`, and `dst` is a
+        // separate, live buffer of exactly rows×cols elements.
+        unsafe {
+            gemm::gemm(
+                rows,
+                cols,
+                len,
+                dst.as_mut_ptr(),
+                1,
+                cols as isize,
+                start > 0,
+                lhs.as_ptr().add(start),
+                1,
+                inner as isize,
+                rhs.as_ptr().add(rhs_offset),
+                rhs_cs,
+                rhs_rs,
+                1.0,
+                1.0,
+                false,
+                false,
+                false,
+                gemm::Parallelism::None,
+            );
+        }
+        start += len;
     }
 }
 

@@ -770,3 +770,42 @@ fn a_swapped_bone_goes_where_the_error_is_not_where_one_vertex_is_worst() {
     taken[150..160].iter_mut().for_each(|t| *t = true);
     assert!(ranked_region(&seq, &vertex_err, &taken, 20, 0).iter().all(|&i| !taken[i]));
 }
+
+/// A long inner dimension is summed in equal runs of at most MAX_INNER_RUN, added in
+/// order: bit for bit the sum of the runs' own products, each short enough that gemm sums
+/// it in one pass whatever the CPU's cache, and close to the plain sum.
+#[test]
+fn block_product_sums_long_inner_dimensions_in_fixed_runs() {
+    let (rows, inner, cols) = (7, 1100, 9);
+    let value = |i: usize| ((i as f64) * 0.618_033_988_749_895).fract() - 0.5;
+    let lhs: Vec<f64> = (0..rows * inner).map(value).collect();
+    let rhs: Vec<f64> = (0..inner * cols).map(|i| value(i + 17)).collect();
+    let mut whole = Vec::new();
+    block_product(&mut whole, &lhs, &rhs, rows, inner, cols, false);
+    // 1100 = 3 runs of 367, 367 and 366.
+    let mut by_runs = vec![0.0; rows * cols];
+    let mut start = 0;
+    for len in [367, 367, 366] {
+        let lhs_run: Vec<f64> = (0..rows).flat_map(|r| lhs[r * inner + start..r * inner + start + len].to_vec()).collect();
+        let mut part = Vec::new();
+        block_product(&mut part, &lhs_run, &rhs[start * cols..(start + len) * cols], rows, len, cols, false);
+        for (acc, p) in by_runs.iter_mut().zip(&part) {
+            *acc += p;
+        }
+        start += len;
+    }
+    assert_eq!(whole, by_runs);
+    // The transposed layout (another kernel path, so other last bits) gives the same
+    // numbers to rounding.
+    let rhs_t: Vec<f64> = (0..cols * inner).map(|i| rhs[(i % inner) * cols + i / inner]).collect();
+    let mut transposed = Vec::new();
+    block_product(&mut transposed, &lhs, &rhs_t, rows, inner, cols, true);
+    for r in 0..rows {
+        for c in 0..cols {
+            let plain: f64 = (0..inner).map(|j| lhs[r * inner + j] * rhs[j * cols + c]).sum();
+            for (name, got) in [("plain", whole[r * cols + c]), ("transposed", transposed[r * cols + c])] {
+                assert!((got - plain).abs() < 1e-12, "{name} ({r}, {c}): {got} vs {plain}");
+            }
+        }
+    }
+}
