@@ -247,79 +247,82 @@ fn rank_block_rows(samples: usize) -> usize {
     (131_072 / (12 * samples).max(1)).clamp(16, 256)
 }
 
+/// `per_vertex(i, scores)` for every vertex i, where `scores` [Kc] ranks the clusters'
+/// motions for it ([`PackedMotions::rank_scores`]), computed block by block in parallel
+/// (fixed blocks, so the result does not depend on the thread count).
+fn map_ranked<T: Send>(
+    seq: &Sequence,
+    samples: &[usize],
+    motions: &[Rigid],
+    kc: usize,
+    per_vertex: impl Fn(usize, &[f64]) -> T + Sync,
+) -> Vec<T> {
+    let packed = PackedMotions::new(motions, kc, samples.len());
+    let rows = rank_block_rows(samples.len());
+    let blocks: Vec<usize> = (0..seq.vertices.div_ceil(rows)).collect();
+    blocks
+        .par_iter()
+        .map_init(
+            || (Vec::new(), Vec::new()),
+            |(traj, scores), &block| {
+                let first = block * rows;
+                let count = rows.min(seq.vertices - first);
+                packed.rank_scores(seq, samples, first, count, traj, scores);
+                (0..count)
+                    .map(|r| per_vertex(first + r, &scores[r * kc..(r + 1) * kc]))
+                    .collect::<Vec<T>>()
+            },
+        )
+        .flatten()
+        .collect()
+}
+
 /// Moves each vertex to the cluster whose motion fits it best; a vertex only moves when
 /// the gain is real, so clusters with identical motion keep their members. Returns how
 /// many moved.
 fn reassign(seq: &Sequence, samples: &[usize], motions: &[Rigid], kc: usize, labels: &mut [u32]) -> usize {
-    let packed = PackedMotions::new(motions, kc, samples.len());
-    let rows = rank_block_rows(samples.len());
-    labels
-        .par_chunks_mut(rows)
-        .enumerate()
-        .map_init(
-            || (Vec::new(), Vec::new()),
-            |(traj, scores), (block, labels)| {
-                let first = block * rows;
-                packed.rank_scores(seq, samples, first, labels.len(), traj, scores);
-                let mut moved = 0;
-                for (r, label) in labels.iter_mut().enumerate() {
-                    let i = first + r;
-                    let current = *label as usize;
-                    let mut best = (f64::INFINITY, current);
-                    for (c, &score) in scores[r * kc..(r + 1) * kc].iter().enumerate() {
-                        if score < best.0 {
-                            best = (score, c);
-                        }
-                    }
-                    if best.1 == current {
-                        continue;
-                    }
-                    let cur_err = trajectory_error(seq, samples, motions, kc, current, i);
-                    let e = trajectory_error(seq, samples, motions, kc, best.1, i);
-                    if e < cur_err * (1.0 - 1e-9) {
-                        *label = best.1 as u32;
-                        moved += 1;
-                    }
-                }
-                moved
-            },
-        )
-        .sum()
+    let current: &[u32] = labels;
+    let moves = map_ranked(seq, samples, motions, kc, |i, scores| {
+        let own = current[i] as usize;
+        let mut best = (f64::INFINITY, own);
+        for (c, &score) in scores.iter().enumerate() {
+            if score < best.0 {
+                best = (score, c);
+            }
+        }
+        if best.1 == own {
+            return None;
+        }
+        let own_err = trajectory_error(seq, samples, motions, kc, own, i);
+        let e = trajectory_error(seq, samples, motions, kc, best.1, i);
+        (e < own_err * (1.0 - 1e-9)).then_some(best.1 as u32)
+    });
+    let mut moved = 0;
+    for (label, to) in labels.iter_mut().zip(moves) {
+        if let Some(to) = to {
+            *label = to;
+            moved += 1;
+        }
+    }
+    moved
 }
 
 /// For each vertex, the cluster other than its own whose motion fits it best, and its
 /// trajectory error under that motion (`u32::MAX` and infinity where there is no other).
 fn runner_up(seq: &Sequence, samples: &[usize], motions: &[Rigid], kc: usize, labels: &[u32]) -> Vec<(u32, f64)> {
-    let packed = PackedMotions::new(motions, kc, samples.len());
-    let rows = rank_block_rows(samples.len());
-    labels
-        .par_chunks(rows)
-        .enumerate()
-        .map_init(
-            || (Vec::new(), Vec::new()),
-            |(traj, scores), (block, labels)| {
-                let first = block * rows;
-                packed.rank_scores(seq, samples, first, labels.len(), traj, scores);
-                labels
-                    .iter()
-                    .enumerate()
-                    .map(|(r, &own)| {
-                        let mut best = (f64::INFINITY, u32::MAX);
-                        for (c, &score) in scores[r * kc..(r + 1) * kc].iter().enumerate() {
-                            if c as u32 != own && score < best.0 {
-                                best = (score, c as u32);
-                            }
-                        }
-                        match best.1 {
-                            u32::MAX => (u32::MAX, f64::INFINITY),
-                            c => (c, trajectory_error(seq, samples, motions, kc, c as usize, first + r)),
-                        }
-                    })
-                    .collect::<Vec<_>>()
-            },
-        )
-        .flatten()
-        .collect()
+    map_ranked(seq, samples, motions, kc, |i, scores| {
+        let own = labels[i];
+        let mut best = (f64::INFINITY, u32::MAX);
+        for (c, &score) in scores.iter().enumerate() {
+            if c as u32 != own && score < best.0 {
+                best = (score, c as u32);
+            }
+        }
+        match best.1 {
+            u32::MAX => (u32::MAX, f64::INFINITY),
+            c => (c, trajectory_error(seq, samples, motions, kc, c as usize, i)),
+        }
+    })
 }
 
 /// Merge-and-split exchanges tried on one partition at most.

@@ -786,9 +786,19 @@ fn block_product_sums_long_inner_dimensions_in_fixed_runs() {
     let mut by_runs = vec![0.0; rows * cols];
     let mut start = 0;
     for len in [367, 367, 366] {
-        let lhs_run: Vec<f64> = (0..rows).flat_map(|r| lhs[r * inner + start..r * inner + start + len].to_vec()).collect();
+        let lhs_run: Vec<f64> = (0..rows)
+            .flat_map(|r| lhs[r * inner + start..r * inner + start + len].to_vec())
+            .collect();
         let mut part = Vec::new();
-        block_product(&mut part, &lhs_run, &rhs[start * cols..(start + len) * cols], rows, len, cols, false);
+        block_product(
+            &mut part,
+            &lhs_run,
+            &rhs[start * cols..(start + len) * cols],
+            rows,
+            len,
+            cols,
+            false,
+        );
         for (acc, p) in by_runs.iter_mut().zip(&part) {
             *acc += p;
         }
