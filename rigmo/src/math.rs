@@ -201,7 +201,16 @@ impl ProcrustesSums {
             }
         }
         let spread = (self.sum_pp - self.weight * pbar.length_squared()).max(0.0);
-        let reg = 1e-12 * spread + 1e-30 * (1.0 + self.weight);
+        // Both terms are squared lengths, so a sequence scaled by a power of two gets the
+        // same rotations to the last bit (an absolute floor here broke that).
+        let reg = 1e-12 * spread + 1e-30 * self.sum_pp;
+        if !(reg > 0.0) {
+            // Every point at the origin: no rotation moves them, so keep the prior's.
+            return Some(Rigid {
+                rot: *prior,
+                trans: ybar - *prior * pbar,
+            });
+        }
         // Maximising tr(R S) + reg·tr(R Pᵀ) pulls R towards P when S is degenerate.
         let pt = prior.transpose();
         let pcols = [pt.x_axis, pt.y_axis, pt.z_axis];
@@ -483,6 +492,16 @@ mod tests {
         let fit = sums.solve(&prior).unwrap();
         assert!(fit.rot.abs_diff_eq(prior, 1e-9));
         assert!((fit.apply(DVec3::ZERO) - DVec3::new(1.0, 2.0, 3.0)).length() < 1e-12);
+        // Coincident points away from the origin, at any scale: still the prior.
+        for scale in [1.0, 1.0 / 1_048_576.0] {
+            let (p, y) = (DVec3::new(5.0, -1.0, 2.0) * scale, DVec3::new(-3.0, 0.5, 4.0) * scale);
+            let mut sums = ProcrustesSums::default();
+            sums.add(1.0, p, y);
+            sums.add(2.0, p, y);
+            let fit = sums.solve(&prior).unwrap();
+            assert!(fit.rot.abs_diff_eq(prior, 1e-9), "scale {scale}: {:?}", fit.rot);
+            assert!((fit.apply(p) - y).length() < 1e-12 * (1.0 + y.length()), "scale {scale}");
+        }
     }
 
     #[test]

@@ -819,3 +819,27 @@ fn block_product_sums_long_inner_dimensions_in_fixed_runs() {
         }
     }
 }
+
+/// Units do not matter: the same sequence scaled by a power of two (every number keeps
+/// its mantissa) gives the same E_RMS history, to the last bit, through the clustering,
+/// the halving, the swaps and the final rig.
+#[test]
+fn a_power_of_two_scale_gives_the_same_solve() {
+    let (rest, frames) = bending_cylinder(4, 24);
+    let cfg = SolverConfig {
+        bones: 6,
+        iterations: Iterations::Fixed(60),
+        ..Default::default()
+    };
+    let solve_at = |scale: f64| {
+        let rest: Vec<DVec3> = rest.iter().map(|p| *p * scale).collect();
+        let frames: Vec<[f32; 3]> = frames.iter().map(|v| v.map(|c| c * scale as f32)).collect();
+        let seq = Sequence::new(&rest, &frames).unwrap();
+        solve(&seq, &cfg, &mut quiet).unwrap().1.e_rms_history
+    };
+    let unit = solve_at(1.0);
+    assert!(unit.len() > 10 && unit.last().unwrap() < &unit[0], "{unit:?}");
+    for scale in [1.0 / 1024.0, 1024.0, 1.0 / 1_048_576.0] {
+        assert_eq!(solve_at(scale), unit, "scale {scale}");
+    }
+}
