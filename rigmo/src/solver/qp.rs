@@ -254,22 +254,28 @@ impl<'a> FreeSet<'a> {
 
 /// KKT system on the free set: `[G_FF + δI, 1; 1ᵀ, 0] [z; μ] = [h_F; 1]`, by Gaussian
 /// elimination with partial pivoting. Writes z into `out[..f]` and μ into `out[f]`.
+///
+/// The constraint's row and column are scaled by σ, the mean of G_FF's diagonal, so that
+/// every entry the pivoting compares is a squared length: with plain ones, the pivot
+/// order (and so the rounding) depended on the sequence's units.
 fn solve_equality(g: &[f64], h: &[f64], m: usize, idx: &[usize], delta: f64, out: &mut [f64; 32]) -> bool {
     let f = idx.len();
     let n = f + 1;
     let mut buffer = [0.0f64; 33 * 34];
     let a = &mut buffer[..n * (n + 1)];
     let cols = n + 1;
+    let sigma = idx.iter().map(|&k| g[k * m + k]).sum::<f64>() / f as f64;
+    let sigma = if sigma > 0.0 && sigma.is_finite() { sigma } else { 1.0 };
     for (r, &kr) in idx.iter().enumerate() {
         for (c, &kc) in idx.iter().enumerate() {
             a[r * cols + c] = g[kr * m + kc] + if r == c { delta } else { 0.0 };
         }
-        a[r * cols + f] = 1.0;
+        a[r * cols + f] = sigma;
         a[r * cols + n] = h[kr];
-        a[f * cols + r] = 1.0;
+        a[f * cols + r] = sigma;
     }
     a[f * cols + f] = 0.0;
-    a[f * cols + n] = 1.0;
+    a[f * cols + n] = sigma;
     for col in 0..n {
         let mut piv = col;
         for r in (col + 1)..n {
@@ -305,6 +311,8 @@ fn solve_equality(g: &[f64], h: &[f64], m: usize, idx: &[usize], delta: f64, out
             return false;
         }
     }
+    // The unknown solved for is μ/σ.
+    out[f] *= sigma;
     true
 }
 
@@ -412,6 +420,28 @@ mod tests {
         let mut bad = vec![0.5; 6];
         simplex_qp(&g, &h, 6, &mut bad, Start::Given);
         assert!((objective(&g, &h, &cold) - objective(&g, &h, &bad)).abs() < 1e-12);
+    }
+
+    #[test]
+    fn elimination_does_not_depend_on_units() {
+        // G and h are squared lengths: scaled by 4^-10 (lengths by 2^-10), the weights come
+        // out the same to the last bit and the multiplier scaled by the same factor, with
+        // Gram entries far from 1 on either side.
+        for seed in 0..20 {
+            let m = 6;
+            let (g, h) = random_problem(m, 300 + seed);
+            let idx = [0, 2, 3, 5];
+            for units in [1e6, 1e-6] {
+                let (g, h): (Vec<f64>, Vec<f64>) = (g.iter().map(|v| v * units).collect(), h.iter().map(|v| v * units).collect());
+                let scale = 1.0 / 1_048_576.0;
+                let (gs, hs): (Vec<f64>, Vec<f64>) = (g.iter().map(|v| v * scale).collect(), h.iter().map(|v| v * scale).collect());
+                let (mut z, mut zs) = ([0.0; 32], [0.0; 32]);
+                assert!(solve_equality(&g, &h, m, &idx, 1e-12 * units, &mut z));
+                assert!(solve_equality(&gs, &hs, m, &idx, 1e-12 * units * scale, &mut zs));
+                assert_eq!(z[..idx.len()], zs[..idx.len()], "seed {seed}, units {units}");
+                assert_eq!(z[idx.len()] * scale, zs[idx.len()], "seed {seed}, units {units}");
+            }
+        }
     }
 
     #[test]
