@@ -328,14 +328,15 @@ fn runner_up(seq: &Sequence, samples: &[usize], motions: &[Rigid], kc: usize, la
 /// Merge-and-split exchanges tried on one partition at most.
 const EXCHANGE_TRIALS: usize = 16;
 
-/// Local search over a partition into `kc` parts: the part whose vertices the other parts'
+/// Local search over a partition (labels 0..K'): the part whose vertices the other parts'
 /// motions explain at the least added error is dissolved into them, and the worst-fit part
 /// is split in its place; the exchange is kept when the partition, after Lloyd iterations,
 /// fits the sampled frames better, and the search stops at the first that does not.
 /// Lloyd iterations never merge parts that move alike (a vertex only moves for a real
 /// gain), so a partition drawn from the rest shape (the RigMo network's bones) can spend
 /// several parts on one rigid piece while another piece is left with one part.
-pub fn exchange_parts(seq: &Sequence, samples: &[usize], mut labels: Vec<u32>, kc: usize, seed: u64) -> Vec<u32> {
+pub fn exchange_parts(seq: &Sequence, samples: &[usize], mut labels: Vec<u32>, seed: u64) -> Vec<u32> {
+    let kc = labels.iter().copied().max().map_or(0, |m| m as usize + 1);
     if kc < 3 {
         return labels;
     }
@@ -365,8 +366,8 @@ pub fn exchange_parts(seq: &Sequence, samples: &[usize], mut labels: Vec<u32>, k
         let worst = (0..kc_now)
             .filter(|&c| c != cheapest && size[c] >= 2 && part_err[c] > exact * size[c] as f64)
             .max_by(|&a, &b| part_err[a].total_cmp(&part_err[b]).then(b.cmp(&a)));
-        // Dissolving costs at least what the split can win back only when the split part
-        // holds no more error than that.
+        // A split wins back at most the error its part holds, so an exchange whose
+        // dissolving costs more cannot pay.
         let Some(worst) = worst.filter(|&c| part_err[c] > dissolve_cost[cheapest]) else {
             break;
         };
@@ -492,7 +493,7 @@ mod tests {
             vertex_errors(&seq, &samples, &motions, 4, labels).iter().sum::<f64>()
         };
         let before = total(&labels);
-        let after_labels = exchange_parts(&seq, &samples, labels, 4, 0);
+        let after_labels = exchange_parts(&seq, &samples, labels, 0);
         let after = total(&after_labels);
         assert!(before > 1.0, "the start must be a poor fit: {before}");
         assert!(after < 1e-8 * before, "{before} -> {after}");
@@ -512,7 +513,7 @@ mod tests {
         let seq = Sequence::new(&rest, &frames).unwrap();
         let samples: Vec<usize> = (0..seq.frame_count).collect();
         let labels: Vec<u32> = (0..seq.vertices).map(|i| (i / 27) as u32).collect();
-        assert_eq!(exchange_parts(&seq, &samples, labels.clone(), 4, 0), labels);
+        assert_eq!(exchange_parts(&seq, &samples, labels.clone(), 0), labels);
     }
 
     #[test]

@@ -711,8 +711,7 @@ fn partition_start(
         k = target;
     }
     let labels = init::cluster_from(seq, samples, labels, k, target, cfg.seed, progress);
-    let kc = labels.iter().copied().max().map_or(1, |m| m as usize + 1);
-    init::exchange_parts(seq, samples, labels, kc, cfg.seed)
+    init::exchange_parts(seq, samples, labels, cfg.seed)
 }
 
 /// The alternation from a given start, then [`finish`]: the part the solves from a given
