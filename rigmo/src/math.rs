@@ -82,6 +82,21 @@ impl Rigid {
     }
 }
 
+/// `now` carried `alpha` times further along the step from `last`: the rotation step
+/// (`now · lastᵀ`) as a scaled axis, and the image of `pivot` along a straight line.
+/// Moving a point rather than the translation keeps the result independent of where the
+/// origin is.
+pub fn extrapolate_rigid(last: &Rigid, now: &Rigid, alpha: f64, pivot: DVec3) -> Rigid {
+    let mut step = DQuat::from_mat3(&(now.rot * last.rot.transpose())).normalize();
+    if step.w < 0.0 {
+        step = -step;
+    }
+    let turn = DQuat::from_scaled_axis(step.to_scaled_axis() * alpha);
+    let rot = DMat3::from_quat((turn * now.quat()).normalize());
+    let (from, to) = (last.apply(pivot), now.apply(pivot));
+    Rigid::new(rot, to + (to - from) * alpha - rot * pivot)
+}
+
 /// Eigen-decomposition of a symmetric `n×n` matrix by cyclic Jacobi rotations.
 /// Returns eigenvalues in descending order and the matching eigenvectors as columns.
 pub fn symmetric_eigen<const D: usize>(mut a: [[f64; D]; D]) -> ([f64; D], [[f64; D]; D]) {
@@ -383,6 +398,48 @@ pub fn bbox_diagonal<I: IntoIterator<Item = DVec3>>(points: I) -> f64 {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// The rotation by `angle` about `axis` through `centre`.
+    fn turn_about(centre: DVec3, axis: DVec3, angle: f64) -> Rigid {
+        let rot = DMat3::from_axis_angle(axis.normalize(), angle);
+        Rigid::new(rot, centre - rot * centre)
+    }
+
+    fn assert_near(a: &Rigid, b: &Rigid, tol: f64) {
+        let d = (a.rot - b.rot).to_cols_array().iter().map(|x| x.abs()).fold(0.0, f64::max);
+        assert!(d < tol && (a.trans - b.trans).length() < tol, "{a:?} vs {b:?}");
+    }
+
+    #[test]
+    fn extrapolation_continues_a_steady_turn() {
+        let (c, axis) = (DVec3::new(1.0, -2.0, 0.5), DVec3::new(0.3, 1.0, -0.2));
+        let (last, now) = (turn_about(c, axis, 0.1), turn_about(c, axis, 0.3));
+        // About the turn's own centre, one step further is the next angle of the turn.
+        assert_near(&extrapolate_rigid(&last, &now, 1.0, c), &turn_about(c, axis, 0.5), 1e-12);
+        assert_near(&extrapolate_rigid(&last, &now, 0.5, c), &turn_about(c, axis, 0.4), 1e-12);
+        assert_near(&extrapolate_rigid(&last, &now, 0.0, c), &now, 1e-12);
+        // A translation goes on along its line, whatever the pivot.
+        let (a, b) = (Rigid::translation(DVec3::X), Rigid::translation(DVec3::new(2.0, 1.0, 0.0)));
+        assert_near(
+            &extrapolate_rigid(&a, &b, 2.0, DVec3::new(5.0, 5.0, 5.0)),
+            &Rigid::translation(DVec3::new(4.0, 3.0, 0.0)),
+            1e-12,
+        );
+    }
+
+    #[test]
+    fn extrapolation_does_not_depend_on_the_origin() {
+        let (c, axis) = (DVec3::new(0.2, 0.4, -1.0), DVec3::new(1.0, 0.2, 0.1));
+        let last = Rigid::new(DMat3::from_axis_angle(axis.normalize(), 0.2), DVec3::new(0.1, 0.0, 0.3));
+        let now = Rigid::new(DMat3::from_axis_angle(DVec3::Y, 0.5) * last.rot, DVec3::new(0.4, -0.2, 0.3));
+        let pivot = DVec3::new(0.5, 0.5, 0.5);
+        let moved = extrapolate_rigid(&last, &now, 1.5, pivot);
+        // The same motions written about an origin moved to -c: x ↦ S(x + c) - c.
+        let shift = Rigid::translation(c);
+        let about = |m: &Rigid| shift.inverse().compose(&m.compose(&shift));
+        let moved_there = extrapolate_rigid(&about(&last), &about(&now), 1.5, pivot - c);
+        assert_near(&about(&moved), &moved_there, 1e-12);
+    }
 
     /// tr(R S): what the rotation solve maximises.
     fn fit(q: DQuat, s: &[[f64; 3]; 3]) -> f64 {

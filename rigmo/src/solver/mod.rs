@@ -55,6 +55,9 @@ pub struct SolverConfig {
     /// full mesh is refined from that rig ([`coarse::subsample_size`]); 0 solves every
     /// sequence at full resolution.
     pub coarse_vertices: usize,
+    /// Largest factor by which each alternation first carries the bone tracks further
+    /// along their last step ([`Momentum`]); 0 turns it off.
+    pub extrapolation: f64,
 }
 
 impl Default for SolverConfig {
@@ -75,6 +78,7 @@ impl Default for SolverConfig {
             restarts: 3,
             pilot_iterations: 5,
             coarse_vertices: coarse::DEFAULT_COARSE_VERTICES,
+            extrapolation: DEFAULT_EXTRAPOLATION,
         }
     }
 }
@@ -795,6 +799,75 @@ const SWAP_LEVEL_START: f64 = 10.0;
 /// the plain descent gets the iterations.
 const SWAP_LEVEL_STEP: f64 = 3.162_277_660_168_379_5; // √10
 
+/// The default [`SolverConfig::extrapolation`]. Against none, at the other defaults
+/// (session 16): E_RMS 0.926× in geometric mean over the 10 non-exact shared sequences
+/// for 1.07-1.13× the time, and 0.852× (seed 0) and 0.863× (seed 1) over five caches of
+/// 8,000-40,000 vertices from `tools/large_caches.py`. A factor of 1.5 gave 0.920× and
+/// 2 gave 0.966× on the shared sequences (0.858× on the larger ones, where 2 took 1.16×
+/// the time).
+pub const DEFAULT_EXTRAPOLATION: f64 = 1.0;
+
+/// Largest [`SolverConfig::extrapolation`] accepted: beyond it nearly every
+/// extrapolated iteration would be undone.
+pub const MAX_EXTRAPOLATION: f64 = 8.0;
+
+/// Each accepted extrapolation lets the next go this much further, up to the maximum; a
+/// rejected one halves it.
+const EXTRAPOLATION_GROWTH: f64 = 1.25;
+
+/// Extrapolation of the bone tracks between alternations. The alternation converges
+/// linearly and slowly where weights and motions are coupled (each step undoes part of
+/// the last one's error), so each iteration first moves the tracks `alpha` times their
+/// last step further, then solves the weights and tracks from there. An iteration that ends
+/// worse than where it started is undone: the alternation goes on from the tracks it had,
+/// with a plain step and half the factor.
+struct Momentum {
+    /// The tracks before the last accepted iteration, [T, K]; none after anything other
+    /// than a plain iteration moved them (a swap, a reseed, a return to the best rig).
+    last: Option<Vec<Rigid>>,
+    alpha: f64,
+    max: f64,
+}
+
+impl Momentum {
+    fn new(max: f64) -> Self {
+        Momentum {
+            last: None,
+            alpha: max,
+            max,
+        }
+    }
+
+    fn on(&self) -> bool {
+        self.max > 0.0
+    }
+
+    /// Moves `world` (the tracks of the last iteration) along its last step; false when
+    /// there is no step to follow.
+    fn extrapolate(&mut self, seq: &Sequence, influences: &[Influences], world: &mut Vec<Rigid>, k: usize) -> bool {
+        match self.last.take() {
+            Some(last) if self.alpha > 0.0 => {
+                *world = transforms::extrapolate(seq.rest, influences, &last, world, k, self.alpha);
+                true
+            }
+            _ => false,
+        }
+    }
+
+    /// An iteration from `before` that improved (or was not extrapolated).
+    fn accept(&mut self, extrapolated: bool, before: Vec<Rigid>) {
+        if extrapolated {
+            self.alpha = (self.alpha * EXTRAPOLATION_GROWTH).min(self.max);
+        }
+        self.last = Some(before);
+    }
+
+    fn reject(&mut self) {
+        self.alpha *= 0.5;
+        self.last = None;
+    }
+}
+
 /// A bone swap whose outcome is not judged yet.
 #[derive(Clone, Copy)]
 struct PendingSwap {
@@ -841,7 +914,9 @@ fn alternate(
     let limit = cfg.iterations.limit(n, t_count);
     let mut influences = state.influences.clone();
     let mut world = state.world.clone();
-    let mut e_rms = crate::metrics::e_rms_from_sum(state.err, n, t_count, diag);
+    let mut err_now = state.err;
+    let mut e_rms = crate::metrics::e_rms_from_sum(err_now, n, t_count, diag);
+    let mut momentum = Momentum::new(cfg.extrapolation);
     let mut stalls = 0;
     let mut done = 0;
     // The stall level starts above --tolerance when swaps are on; each swap that does not
@@ -858,6 +933,8 @@ fn alternate(
             break;
         }
         let iteration = state.iterations_done;
+        let before = momentum.on().then(|| (world.clone(), influences.clone()));
+        let extrapolated = momentum.extrapolate(seq, &influences, &mut world, k);
         // Weights: per-vertex simplex least squares over candidate bones.
         let vertex_err = weights::update(seq, &world, k, cfg, &mut influences);
         // Bones nobody uses any more are moved to where the fit is worst.
@@ -869,7 +946,18 @@ fn alternate(
         };
         state.reseeded += reseeded;
         // Transforms: residual weighted Procrustes, bone by bone, each frame.
-        let err = transforms::update(seq, &influences, &mut world, k);
+        let mut err = transforms::update(seq, &influences, &mut world, k);
+        let mut rejected = false;
+        if let Some((world_before, influences_before)) = before {
+            if extrapolated && err > err_now {
+                momentum.reject();
+                (world, influences, err) = (world_before, influences_before, err_now);
+                rejected = true;
+            } else if reseeded == 0 {
+                momentum.accept(extrapolated, world_before);
+            }
+        }
+        err_now = err;
         let next = crate::metrics::e_rms_from_sum(err, n, t_count, diag);
         state.history.push(next);
         state.iterations_done += 1;
@@ -888,7 +976,8 @@ fn alternate(
         let improvement = if e_rms > 0.0 { (e_rms - next) / e_rms } else { 0.0 };
         e_rms = next;
         let settling = pending_swap.is_some_and(|p| state.iterations_done - p.at < SWAP_MIN_ITERATIONS);
-        if reseeded > 0 || improvement >= level || settling {
+        // An undone extrapolation is not a stall: the next iteration is a plain step.
+        if reseeded > 0 || improvement >= level || settling || rejected {
             stalls = 0;
             continue;
         }
@@ -932,8 +1021,10 @@ fn alternate(
             }
             influences.clone_from(&state.influences);
             world.clone_from(&state.world);
-            e_rms = crate::metrics::e_rms_from_sum(state.err, n, t_count, diag);
+            err_now = state.err;
+            e_rms = crate::metrics::e_rms_from_sum(err_now, n, t_count, diag);
             stalls = 0;
+            momentum.last = None;
             continue;
         }
         if pending.is_some() {
@@ -951,9 +1042,10 @@ fn alternate(
             break;
         }
         state.reseeded += 1;
-        let err = transforms::update(seq, &influences, &mut world, k);
-        e_rms = crate::metrics::e_rms_from_sum(err, n, t_count, diag);
+        err_now = transforms::update(seq, &influences, &mut world, k);
+        e_rms = crate::metrics::e_rms_from_sum(err_now, n, t_count, diag);
         stalls = 0;
+        momentum.last = None;
     }
 }
 
@@ -985,6 +1077,12 @@ fn validate(cfg: &SolverConfig) -> Result<(), RigError> {
         return Err(RigError::InvalidOption {
             name: "tolerance",
             reason: "must be >= 0".into(),
+        });
+    }
+    if !(0.0..=MAX_EXTRAPOLATION).contains(&cfg.extrapolation) {
+        return Err(RigError::InvalidOption {
+            name: "extrapolation",
+            reason: format!("must be 0..={MAX_EXTRAPOLATION}"),
         });
     }
     if cfg.candidates + MAX_INFLUENCES > qp::MAX_CANDIDATES {

@@ -389,9 +389,11 @@ fn successive_halving_keeps_the_better_start_whatever_its_place() {
 fn a_solve_that_ends_early_hands_the_rest_of_its_bound_to_a_set_aside_start() {
     let (rest, frames) = bending_cylinder(3, 30);
     let seq = Sequence::new(&rest, &frames).unwrap();
+    // The plain descent's own stalls are what this is about; extrapolation postpones them.
     let cfg = SolverConfig {
         bones: 3,
         iterations: Iterations::Fixed(60),
+        extrapolation: 0.0,
         ..Default::default()
     };
     let diag = seq.diagonal();
@@ -526,10 +528,12 @@ fn a_swap_that_does_not_pay_resumes_the_descent_from_the_best_rig() {
     // iteration gives exactly what one iteration from that rig gives.
     let (rest, frames, labels) = two_bones_on_the_first_of_three_segments();
     let seq = Sequence::new(&rest, &frames).unwrap();
+    // Without extrapolation, so that one iteration from the best rig is one plain step.
     let cfg = SolverConfig {
         bones: 3,
         tolerance: 0.002,
         iterations: Iterations::Fixed(100),
+        extrapolation: 0.0,
         ..Default::default()
     };
     let limit = cfg.iterations.limit(seq.vertices, seq.frame_count);
@@ -841,5 +845,47 @@ fn a_power_of_two_scale_gives_the_same_solve() {
     assert!(unit.len() > 10 && unit.last().unwrap() < &unit[0], "{unit:?}");
     for scale in [1.0 / 1024.0, 1024.0, 1.0 / 1_048_576.0] {
         assert_eq!(solve_at(scale), unit, "scale {scale}");
+    }
+}
+
+#[test]
+fn extrapolation_speeds_up_the_descent() {
+    // The plain alternation on a bending cylinder, swaps aside (they stop at a stall), with
+    // the tolerance at 0 so that both run the same number of iterations.
+    let (rest, frames) = bending_cylinder(5, 30);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let run = |extrapolation: f64| {
+        let cfg = SolverConfig {
+            bones: 5,
+            iterations: Iterations::Fixed(25),
+            tolerance: 0.0,
+            restarts: 1,
+            extrapolation,
+            ..Default::default()
+        };
+        solve(&seq, &cfg, &mut quiet).unwrap().1.e_rms_history
+    };
+    let (plain, extrapolated) = (run(0.0), run(1.0));
+    assert_eq!(plain.len(), extrapolated.len());
+    let best = |h: &[f64]| h.iter().cloned().fold(f64::INFINITY, f64::min);
+    assert!(best(&extrapolated) < 0.9 * best(&plain), "{plain:?} vs {extrapolated:?}");
+}
+
+#[test]
+fn an_extrapolation_outside_its_range_is_refused() {
+    let (rest, frames) = bending_cylinder(2, 4);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    for bad in [-0.5, f64::NAN, MAX_EXTRAPOLATION + 1.0] {
+        let cfg = SolverConfig {
+            extrapolation: bad,
+            ..Default::default()
+        };
+        assert!(
+            matches!(
+                solve(&seq, &cfg, &mut quiet),
+                Err(RigError::InvalidOption { name: "extrapolation", .. })
+            ),
+            "{bad}"
+        );
     }
 }

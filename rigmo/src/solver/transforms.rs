@@ -284,6 +284,25 @@ fn frame_error(seq: &Sequence, influences: &[Influences], frame: &[Rigid], t: us
 }
 
 /// Σ_t |v_ti − v̂_ti|² per vertex: [N].
+/// The tracks `now` carried `alpha` times further along their step from `last` (both
+/// [T, K]), each bone about its weighted rest centroid ([`crate::math::extrapolate_rigid`]).
+pub fn extrapolate(rest: &[DVec3], influences: &[Influences], last: &[Rigid], now: &[Rigid], k: usize, alpha: f64) -> Vec<Rigid> {
+    let mut sums = vec![(DVec3::ZERO, 0.0f64); k];
+    for (inf, &p) in influences.iter().zip(rest) {
+        for (b, w) in inf.iter() {
+            let s = &mut sums[b as usize];
+            s.0 += p * w;
+            s.1 += w;
+        }
+    }
+    let pivots: Vec<DVec3> = sums.iter().map(|&(s, w)| if w > 0.0 { s / w } else { DVec3::ZERO }).collect();
+    last.iter()
+        .zip(now)
+        .enumerate()
+        .map(|(j, (a, b))| crate::math::extrapolate_rigid(a, b, alpha, pivots[j % k]))
+        .collect()
+}
+
 pub fn vertex_errors(seq: &Sequence, influences: &[Influences], world: &[Rigid], k: usize) -> Vec<f64> {
     (0..seq.vertices)
         .into_par_iter()
