@@ -944,7 +944,6 @@ fn alternate(
         } else {
             0
         };
-        state.reseeded += reseeded;
         // Transforms: residual weighted Procrustes, bone by bone, each frame.
         let mut err = transforms::update(seq, &influences, &mut world, k);
         let mut rejected = false;
@@ -956,6 +955,9 @@ fn alternate(
             } else if reseeded == 0 {
                 momentum.accept(extrapolated, world_before);
             }
+        }
+        if !rejected {
+            state.reseeded += reseeded;
         }
         err_now = err;
         let next = crate::metrics::e_rms_from_sum(err, n, t_count, diag);
