@@ -183,7 +183,7 @@ pub struct SettingsArgs {
     /// Meshes with more than twice this many vertices are searched on this many first (spread by farthest point sampling; at least 16 per requested bone), and the whole mesh is refined from that rig (on five meshes of 8,640-40,000 vertices: 8-15% lower E_RMS in geometric mean, for 1.19-1.34× the time). The progress bar counts the coarse search and the refinement separately. 0 searches at full resolution. [default: 3000]
     #[arg(long, value_name = "N")]
     pub coarse_vertices: Option<usize>,
-    /// Each solver iteration first carries the bone tracks up to this many times their last step further (each bone about its weighted rest centroid), then solves weights and tracks from there; an iteration that ends worse is undone and the factor halved. Against 0: E_RMS 0.93× in geometric mean over 10 shared sequences, 0.85-0.86× over five 8,000-40,000-vertex caches. 0 turns it off. [default: 1]
+    /// Each solver iteration first carries the bone tracks up to this many times their last step further (each bone about its weighted rest centroid), then solves weights and tracks from there; an iteration that ends worse is undone and the factor halved (each one that does not doubles it back). Against 0: E_RMS 0.88× in geometric mean over 10 shared sequences, 0.83× over five 8,000-40,000-vertex caches. 0 turns it off. [default: 1]
     #[arg(long, value_name = "FACTOR")]
     pub extrapolation: Option<f64>,
     /// Skin weight encoding (normalised integers in glTF; USD gets the same values). [default: u16]

@@ -800,11 +800,11 @@ const SWAP_LEVEL_START: f64 = 10.0;
 const SWAP_LEVEL_STEP: f64 = 3.162_277_660_168_379_5; // √10
 
 /// The default [`SolverConfig::extrapolation`]. Against none, at the other defaults
-/// (session 16): E_RMS 0.926× in geometric mean over the 10 non-exact shared sequences
-/// for 1.07-1.13× the time, and 0.852× (seed 0) and 0.863× (seed 1) over five caches of
-/// 8,000-40,000 vertices from `tools/large_caches.py`. A factor of 1.5 gave 0.920× and
-/// 2 gave 0.966× on the shared sequences (0.858× on the larger ones, where 2 took 1.16×
-/// the time).
+/// (session 16, `rigmo convert`, same run): E_RMS 0.881× in geometric mean over the 10
+/// non-exact shared sequences for 1.08× the time, and 0.833× over five caches of
+/// 8,000-40,000 vertices from `tools/large_caches.py` for 0.99×. With a growth of 1.25,
+/// factors of 1.5 and 2 gave 0.994× and 1.043× of this one's E_RMS on the shared
+/// sequences, 2 also 1.007× on the larger ones, in 1.28× the time.
 pub const DEFAULT_EXTRAPOLATION: f64 = 1.0;
 
 /// Largest [`SolverConfig::extrapolation`] accepted: beyond it nearly every
@@ -812,8 +812,11 @@ pub const DEFAULT_EXTRAPOLATION: f64 = 1.0;
 pub const MAX_EXTRAPOLATION: f64 = 8.0;
 
 /// Each accepted extrapolation lets the next go this much further, up to the maximum; a
-/// rejected one halves it.
-const EXTRAPOLATION_GROWTH: f64 = 1.25;
+/// rejected one halves it. Against 1.25 (session 16, `rigmo convert` at the defaults),
+/// 2 gave E_RMS 0.951× in geometric mean over the 10 non-exact shared sequences, and
+/// 0.978× and 0.934× (seeds 0, 1) over the five larger caches, none of the 20 more than
+/// 2% worse; 1.5 gave 0.947×, 0.996× and 0.956×, 1.1 gave 0.982× on the shared ones.
+const EXTRAPOLATION_GROWTH: f64 = 2.0;
 
 /// Extrapolation of the bone tracks between alternations. The alternation converges
 /// linearly and slowly where weights and motions are coupled (each step undoes part of
