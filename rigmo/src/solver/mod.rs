@@ -622,12 +622,9 @@ pub fn solve_from_influences(
     Ok(refine_from(seq, cfg, State::start(seq, influences, world, k, diag), progress))
 }
 
-/// Keeps the `keep` bones with the most total weight (of equal ones, the lower index) and
-/// renumbers them 0..keep in their order. Each vertex keeps its weights on them,
-/// renormalised; a vertex with none goes wholly to the kept bone whose weighted rest-pose
-/// centroid is nearest. The alternation afterwards re-solves every weight, so this only
-/// has to be a sensible start. `influences`: [N] over `k` bones.
-fn keep_heaviest_bones(rest: &[DVec3], influences: &[Influences], k: usize, keep: usize) -> Vec<Influences> {
+/// Each bone's total weight and weighted rest-pose centroid (the origin for a bone
+/// without weight). `influences`: [N] over `k` bones.
+pub(crate) fn weighted_centroids(rest: &[DVec3], influences: &[Influences], k: usize) -> (Vec<f64>, Vec<DVec3>) {
     let mut mass = vec![0.0f64; k];
     let mut sum = vec![DVec3::ZERO; k];
     for (p, inf) in rest.iter().zip(influences) {
@@ -636,6 +633,21 @@ fn keep_heaviest_bones(rest: &[DVec3], influences: &[Influences], k: usize, keep
             sum[b as usize] += w * *p;
         }
     }
+    let centroid = sum
+        .iter()
+        .zip(&mass)
+        .map(|(&s, &m)| if m > 0.0 { s / m } else { DVec3::ZERO })
+        .collect();
+    (mass, centroid)
+}
+
+/// Keeps the `keep` bones with the most total weight (of equal ones, the lower index) and
+/// renumbers them 0..keep in their order. Each vertex keeps its weights on them,
+/// renormalised; a vertex with none goes wholly to the kept bone whose weighted rest-pose
+/// centroid is nearest. The alternation afterwards re-solves every weight, so this only
+/// has to be a sensible start. `influences`: [N] over `k` bones.
+fn keep_heaviest_bones(rest: &[DVec3], influences: &[Influences], k: usize, keep: usize) -> Vec<Influences> {
+    let (mass, centroid) = weighted_centroids(rest, influences, k);
     let mut order: Vec<usize> = (0..k).collect();
     order.sort_by(|&a, &b| mass[b].total_cmp(&mass[a]).then(a.cmp(&b)));
     let mut kept: Vec<usize> = order[..keep.min(k)].to_vec();
@@ -644,10 +656,7 @@ fn keep_heaviest_bones(rest: &[DVec3], influences: &[Influences], k: usize, keep
     for (j, &b) in kept.iter().enumerate() {
         new_index[b] = j as u32;
     }
-    let centroid: Vec<DVec3> = kept
-        .iter()
-        .map(|&b| if mass[b] > 0.0 { sum[b] / mass[b] } else { DVec3::ZERO })
-        .collect();
+    let centroid: Vec<DVec3> = kept.iter().map(|&b| centroid[b]).collect();
     rest.iter()
         .zip(influences)
         .map(|(p, inf)| {
@@ -867,6 +876,11 @@ impl Momentum {
 
     fn reject(&mut self) {
         self.alpha *= 0.5;
+        self.forget();
+    }
+
+    /// The tracks were moved by something other than a step: the next step is plain.
+    fn forget(&mut self) {
         self.last = None;
     }
 }
@@ -918,7 +932,7 @@ fn alternate(
     let mut influences = state.influences.clone();
     let mut world = state.world.clone();
     let mut err_now = state.err;
-    let mut e_rms = crate::metrics::e_rms_from_sum(err_now, n, t_count, diag);
+    let e_rms_of = |err: f64| crate::metrics::e_rms_from_sum(err, n, t_count, diag);
     let mut momentum = Momentum::new(cfg.extrapolation);
     let mut stalls = 0;
     let mut done = 0;
@@ -932,12 +946,16 @@ fn alternate(
     let mut cycle_err = state.err;
     let mut unpaid = 0usize;
     while done < iterations {
+        // E_RMS where this iteration starts.
+        let e_rms = e_rms_of(err_now);
         if e_rms <= EXACT_E_RMS {
             break;
         }
         let iteration = state.iterations_done;
-        let before = momentum.on().then(|| (world.clone(), influences.clone()));
+        let world_before = momentum.on().then(|| world.clone());
         let extrapolated = momentum.extrapolate(seq, &influences, &mut world, k);
+        // What an undone iteration goes back to (the tracks are in `world_before`).
+        let influences_before = extrapolated.then(|| influences.clone());
         // Weights: per-vertex simplex least squares over candidate bones.
         let vertex_err = weights::update(seq, &world, k, cfg, &mut influences);
         // Bones nobody uses any more are moved to where the fit is worst.
@@ -950,20 +968,22 @@ fn alternate(
         // Transforms: residual weighted Procrustes, bone by bone, each frame.
         let mut err = transforms::update(seq, &influences, &mut world, k);
         let mut rejected = false;
-        if let Some((world_before, influences_before)) = before {
-            if extrapolated && err > err_now {
-                momentum.reject();
-                (world, influences, err) = (world_before, influences_before, err_now);
-                rejected = true;
-            } else if reseeded == 0 {
-                momentum.accept(extrapolated, world_before);
+        if let Some(world_before) = world_before {
+            match influences_before {
+                Some(influences_before) if err > err_now => {
+                    momentum.reject();
+                    (world, influences, err) = (world_before, influences_before, err_now);
+                    rejected = true;
+                }
+                _ if reseeded == 0 => momentum.accept(extrapolated, world_before),
+                _ => {}
             }
         }
         if !rejected {
             state.reseeded += reseeded;
         }
         err_now = err;
-        let next = crate::metrics::e_rms_from_sum(err, n, t_count, diag);
+        let next = e_rms_of(err);
         state.history.push(next);
         state.iterations_done += 1;
         done += 1;
@@ -979,7 +999,6 @@ fn alternate(
             state.world.clone_from(&world);
         }
         let improvement = if e_rms > 0.0 { (e_rms - next) / e_rms } else { 0.0 };
-        e_rms = next;
         let settling = pending_swap.is_some_and(|p| state.iterations_done - p.at < SWAP_MIN_ITERATIONS);
         // An undone extrapolation is not a stall: the next iteration is a plain step.
         if reseeded > 0 || improvement >= level || settling || rejected {
@@ -1027,9 +1046,8 @@ fn alternate(
             influences.clone_from(&state.influences);
             world.clone_from(&state.world);
             err_now = state.err;
-            e_rms = crate::metrics::e_rms_from_sum(err_now, n, t_count, diag);
             stalls = 0;
-            momentum.last = None;
+            momentum.forget();
             continue;
         }
         if pending.is_some() {
@@ -1048,9 +1066,8 @@ fn alternate(
         }
         state.reseeded += 1;
         err_now = transforms::update(seq, &influences, &mut world, k);
-        e_rms = crate::metrics::e_rms_from_sum(err_now, n, t_count, diag);
         stalls = 0;
-        momentum.last = None;
+        momentum.forget();
     }
 }
 

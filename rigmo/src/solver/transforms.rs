@@ -287,15 +287,7 @@ fn frame_error(seq: &Sequence, influences: &[Influences], frame: &[Rigid], t: us
 /// The tracks `now` carried `alpha` times further along their step from `last` (both
 /// [T, K]), each bone about its weighted rest centroid ([`crate::math::extrapolate_rigid`]).
 pub fn extrapolate(rest: &[DVec3], influences: &[Influences], last: &[Rigid], now: &[Rigid], k: usize, alpha: f64) -> Vec<Rigid> {
-    let mut sums = vec![(DVec3::ZERO, 0.0f64); k];
-    for (inf, &p) in influences.iter().zip(rest) {
-        for (b, w) in inf.iter() {
-            let s = &mut sums[b as usize];
-            s.0 += p * w;
-            s.1 += w;
-        }
-    }
-    let pivots: Vec<DVec3> = sums.iter().map(|&(s, w)| if w > 0.0 { s / w } else { DVec3::ZERO }).collect();
+    let (_, pivots) = super::weighted_centroids(rest, influences, k);
     last.iter()
         .zip(now)
         .enumerate()
