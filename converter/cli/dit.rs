@@ -7,7 +7,7 @@ use crate::commands::{check_outputs, load_network, progress_bar, write_output, I
 use crate::train::{append_log, last_logged_step, open_log, save_weights};
 use clap::Args;
 use glam::DVec3;
-use rigmo::dit::generate::{generate_latents, prepare, world_tracks, Prepared};
+use rigmo::dit::generate::{generate_animation, generate_latents, prepare, world_tracks, GenerateOptions, Prepared};
 use rigmo::dit::latents::{encode_windows, latent_scales, LatentWindow};
 use rigmo::dit::train::{batch_losses, new_dit, DitTrainConfig, DitTrainer};
 use rigmo::dit::{DitConfig, MotionDit, Variant};
@@ -268,10 +268,15 @@ pub struct GenerateArgs {
     /// pose the rig is built from). `0`: predict the frames after it; `0,9`: in-between.
     #[arg(long, value_delimiter = ',', default_value = "0")]
     pub observe: Vec<usize>,
-    /// Length of the output animation in frames, observed ones included (at most the
-    /// VAE's window: 10 for the shipped model).
+    /// Length of the output animation in frames, observed ones included. Up to the VAE's
+    /// window (10 for the shipped model) it is made in one window; a longer one window by
+    /// window, each observing the last --context frames made so far.
     #[arg(long, default_value_t = 10)]
     pub frames: usize,
+    /// Frames each window after the first observes from the animation made so far
+    /// (1 to the window minus 1); the window's other frames are new.
+    #[arg(long, default_value_t = DEFAULT_CONTEXT)]
+    pub context: usize,
     /// DDIM sampling steps.
     #[arg(long, default_value_t = 20)]
     pub steps: usize,
@@ -285,18 +290,31 @@ pub struct GenerateArgs {
     pub quiet: bool,
 }
 
-/// Checks observed frames against the window and the input; returns them sorted.
-fn check_observed(observe: &[usize], frames: usize, window: usize, input_frames: usize) -> Result<Vec<usize>, ConvertError> {
+/// Frames a later window observes from the one before, unless --context says otherwise.
+pub const DEFAULT_CONTEXT: usize = 4;
+
+/// Checks observed frames and the context against the window and the input; returns the
+/// observed frames sorted.
+fn check_observed(
+    observe: &[usize],
+    frames: usize,
+    context: usize,
+    window: usize,
+    input_frames: usize,
+) -> Result<Vec<usize>, ConvertError> {
     let mut obs = observe.to_vec();
     obs.sort_unstable();
     obs.dedup();
     if frames < 2 {
         return Err(bad("frames", format!("{frames}: generate at least 2 frames")));
     }
-    if frames > window {
+    if frames > window && (context == 0 || context >= window) {
         return Err(bad(
-            "frames",
-            format!("{frames}: the VAE's window is {window} frames; generate at most that many (frame 0 included)"),
+            "context",
+            format!(
+                "{context}: a window of {window} frames observes 1 to {} frames of the one before",
+                window - 1
+            ),
         ));
     }
     if obs.first() != Some(&0) {
@@ -340,15 +358,19 @@ pub fn run_generate(args: GenerateArgs) -> Result<i32, ConvertError> {
     mesh.validate()?;
     let vae = load_network(&args.vae)?;
     let dit = load_dit(&args.dit, &vae)?;
-    let observed = check_observed(&args.observe, args.frames, vae.cfg.frames, mesh.frame_count())?;
+    let observed = check_observed(&args.observe, args.frames, args.context, vae.cfg.frames, mesh.frame_count())?;
     let t0 = Instant::now();
     let n = mesh.vertices;
-    let prepared = prepare(&vae, &mesh.frames, n, Surface::Mesh(&mesh.triangles), &observed).map_err(candle("generate"))?;
-    let latents = generate_latents(&dit, &prepared, args.steps, args.seed).map_err(candle("generate"))?;
-    let (root, world) = world_tracks(&vae, &prepared, &latents).map_err(candle("generate"))?;
+    let opts = GenerateOptions {
+        frames: args.frames,
+        context: args.context,
+        steps: args.steps,
+        seed: args.seed,
+    };
+    let generation =
+        generate_animation(&vae, &dit, &mesh.frames, n, Surface::Mesh(&mesh.triangles), &observed, opts).map_err(candle("generate"))?;
+    let rig = generation.rig;
     let rest: Vec<DVec3> = mesh.rest().iter().map(rigmo_converter::driver::to_dvec).collect();
-    let influences = influences_from_bones(&rest, &prepared.bones, 4);
-    let rig = rig_from_tracks(&prepared, &influences, &root, &world, args.frames);
     let seconds = t0.elapsed().as_secs_f64();
     let out_frames: Vec<[f32; 3]> = cache::reconstruct(&rest, &rig);
     let out_mesh = AnimatedMesh {
@@ -375,6 +397,15 @@ pub fn run_generate(args: GenerateArgs) -> Result<i32, ConvertError> {
         rig.used_bones(),
         args.steps
     );
+    if generation.starts.len() > 1 {
+        let worst = generation.refit_errors.iter().copied().fold(0.0, f64::max);
+        line.push_str(&format!(
+            "; {} windows (context {}), worst refit {:.2e} of the diagonal",
+            generation.starts.len(),
+            args.context,
+            worst
+        ));
+    }
     // When the input has the frames that were generated, say how close they came.
     if mesh.frame_count() >= args.frames {
         let scored: Vec<usize> = (0..args.frames).filter(|f| !observed.contains(f)).collect();

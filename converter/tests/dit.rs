@@ -1,5 +1,6 @@
 //! The Motion-DiT from the command line: train-dit (and resume), generate (outputs, frame 0
-//! is the rest pose, seeds, refusals) and eval-dit, on tiny models trained here.
+//! is the rest pose, seeds, animations longer than the window, refusals) and eval-dit, on
+//! tiny models trained here.
 
 mod common;
 
@@ -133,6 +134,25 @@ fn trains_generates_and_evaluates() {
     ok(&o);
     assert_eq!(std::fs::read(&pc2).unwrap().len(), 32 + 4 * n * 12);
 
+    // Longer than the 6-frame window: made window by window, each observing the last 4
+    // frames made, and the first window is the one-window generation's, to the bit.
+    let (o, short) = generate("w6.pc2", &["--frames", "6", "--seed", "3"]);
+    ok(&o);
+    let (o, long) = generate("w14.pc2", &["--frames", "14", "--seed", "3"]);
+    let line = ok(&o);
+    assert!(
+        line.contains("14 frames (observed 0)") && line.contains("5 windows (context 4)"),
+        "{line}"
+    );
+    let (short, long) = (std::fs::read(&short).unwrap(), std::fs::read(&long).unwrap());
+    assert_eq!(long.len(), 32 + 14 * n * 12);
+    assert_eq!(&long[32..32 + 6 * n * 12], &short[32..]);
+    // An observed input frame inside a later window, and another context.
+    let (o, keyed) = generate("k.glb", &["--frames", "14", "--observe", "0,12", "--context", "2"]);
+    let line = ok(&o);
+    assert!(line.contains("(observed 0,12)") && line.contains("3 windows (context 2)"), "{line}");
+    assert_eq!(evaluate_glb(&std::fs::read(&keyed).unwrap()).unwrap().len(), 14);
+
     // A skinned .glb rigmo wrote is an input too (its skin is baked on read).
     let skinned = d.join("in.glb");
     ok(&run(&["convert", input.to_str().unwrap(), "--bones", "4", "-q", "-o"], &[&skinned]));
@@ -143,10 +163,11 @@ fn trains_generates_and_evaluates() {
     ok(&run(&args, &[]));
     assert_eq!(evaluate_glb(&std::fs::read(&from_glb).unwrap()).unwrap().len(), 3);
 
-    // Refusals: frame 0 not observed, more frames than the window, missing weights.
+    // Refusals: frame 0 not observed, a context that is not inside the window, missing weights.
     for (extra, code) in [
         (vec!["--observe", "1"], 2),
-        (vec!["--frames", "7"], 2),
+        (vec!["--frames", "14", "--context", "6"], 2),
+        (vec!["--frames", "14", "--context", "0"], 2),
         (vec!["--observe", "0,6", "--frames", "6"], 2),
         (vec!["--frames", "1"], 2),
     ] {
@@ -228,4 +249,42 @@ fn shipped_models_generate_on_the_fox() {
     // The in-between frames stay near the walk (CD-L1 in the unit cube of frame 0).
     let l1: f64 = line.split("CD-L1 ").nth(1).unwrap().split(',').next().unwrap().parse().unwrap();
     assert!(l1 < 0.1, "{line}");
+
+    // The whole 22-frame walk, window by window, keyed every 9 frames: it stays as near,
+    // and the one rig reproduces what each later window's own rig made to within 5% of
+    // the diagonal (2.6% measured).
+    let out = d.join("fox22.glb");
+    let o = run(
+        &[
+            "generate",
+            golden_dir().join("fox_walk/anim.pc2").to_str().unwrap(),
+            "--fps",
+            "30",
+            "--observe",
+            "0,9,18",
+            "--frames",
+            "22",
+            "-o",
+            out.to_str().unwrap(),
+            "--vae",
+            root.join("models/rigmo-cpu.safetensors").to_str().unwrap(),
+            "--dit",
+            root.join("models/rigmo-dit-cpu.safetensors").to_str().unwrap(),
+        ],
+        &[],
+    );
+    let line = ok(&o);
+    assert_eq!(evaluate_glb(&std::fs::read(&out).unwrap()).unwrap().len(), 22);
+    let l1: f64 = line.split("CD-L1 ").nth(1).unwrap().split(',').next().unwrap().parse().unwrap();
+    assert!(l1 < 0.1, "{line}");
+    let refit: f64 = line
+        .split("worst refit ")
+        .nth(1)
+        .unwrap()
+        .split(' ')
+        .next()
+        .unwrap()
+        .parse()
+        .unwrap();
+    assert!(refit < 0.05, "{line}");
 }

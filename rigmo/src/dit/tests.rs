@@ -265,3 +265,124 @@ fn world_tracks_reproduce_the_vae_reconstruction_in_world_units() {
     let moved = tracks[k..].iter().map(|m| (m.apply(c) - c).length()).fold(0.0, f64::max);
     assert!(moved > 0.5, "{moved}");
 }
+
+#[test]
+fn windows_overlap_by_the_context_and_cover_every_frame() {
+    assert_eq!(generate::window_starts(10, 10, 4), vec![0]);
+    assert_eq!(generate::window_starts(11, 10, 4), vec![0, 6]);
+    assert_eq!(generate::window_starts(30, 10, 4), vec![0, 6, 12, 18, 24]);
+    for frames in 2..40 {
+        for context in 1..6 {
+            let starts = generate::window_starts(frames, 6, context);
+            assert_eq!(starts[0], 0);
+            assert!(starts.last().unwrap() + 6 >= frames, "{frames} {context}: {starts:?}");
+            assert!(starts.windows(2).all(|w| w[1] == w[0] + 6 - context), "{starts:?}");
+            // No window is there for nothing: the one before the last ends short of the end.
+            if starts.len() > 1 {
+                assert!(starts[starts.len() - 2] + 6 < frames, "{frames} {context}: {starts:?}");
+            }
+        }
+    }
+}
+
+#[test]
+fn refitting_recovers_motions_the_weights_can_make() {
+    use crate::math::Rigid;
+    use crate::skinning::{skin_points_lbs, Influences};
+    use glam::{DQuat, DVec3};
+    // A bar of 40 points along x, blended between two bones in its middle third.
+    let rest: Vec<DVec3> = (0..40)
+        .map(|i| DVec3::new(i as f64 * 0.1, (i % 3) as f64 * 0.05, (i % 2) as f64 * 0.05))
+        .collect();
+    let influences: Vec<Influences> = (0..40)
+        .map(|i| {
+            let u = ((i as f64 - 13.0) / 13.0).clamp(0.0, 1.0);
+            Influences {
+                bones: [0, 1, 0, 0],
+                weights: [1.0 - u, u, 0.0, 0.0],
+            }
+        })
+        .collect();
+    let mut truth = Vec::new();
+    let mut targets = Vec::new();
+    for t in 0..3 {
+        let a = 0.3 * (t + 1) as f64;
+        let frame = [
+            Rigid::from_quat_trans(DQuat::from_rotation_z(0.2 * a), DVec3::new(0.1 * a, 0.0, 0.0)),
+            Rigid::from_quat_trans(DQuat::from_rotation_y(-a), DVec3::new(0.0, 0.5 * a, 0.2)),
+        ];
+        targets.extend(
+            skin_points_lbs(&rest, &influences, &frame)
+                .iter()
+                .map(|p| [p.x as f32, p.y as f32, p.z as f32]),
+        );
+        truth.extend(frame);
+    }
+    let (fitted, error) = generate::refit_tracks(&rest, &influences, &targets, &[Rigid::IDENTITY; 2]).unwrap();
+    assert_eq!(fitted.len(), 6);
+    // The start is the hard-label fit, off where the bar blends; the steps close the gap.
+    assert!(error < 1e-8, "{error}");
+    for (f, t) in fitted.iter().zip(&truth) {
+        let p = DVec3::new(1.0, 2.0, 3.0);
+        assert!((f.apply(p) - t.apply(p)).length() < 1e-3, "{f:?} {t:?}");
+    }
+}
+
+#[test]
+fn a_long_generation_keeps_its_first_window_and_one_rig() {
+    let dev = Device::Cpu;
+    let (vae, varmap) = new_model(&Config::tiny(), 3, &dev).unwrap();
+    // Zero-initialised heads would make every motion the identity; give them values.
+    for (name, var) in varmap.data().lock().unwrap().iter() {
+        if name.contains("fc2") || name.contains("head2") {
+            var.set(&Tensor::randn(0f32, 0.3, var.shape(), &dev).unwrap()).unwrap();
+        }
+    }
+    let cfg = &vae.cfg;
+    let (dit, _) = new_dit(&DitConfig::tiny(), &vae, 4, &dev).unwrap();
+    let mut rng = Rng::new(5);
+    let n = cfg.points;
+    let input = generate_sequence(&mut rng, n, cfg.frames);
+    let opts = |frames| generate::GenerateOptions {
+        frames,
+        context: 2,
+        steps: 3,
+        seed: 9,
+    };
+    let one = generate::generate_animation(&vae, &dit, &input, n, Surface::Points, &[0], opts(cfg.frames)).unwrap();
+    let long_frames = 3 * cfg.frames + 1;
+    let long = generate::generate_animation(&vae, &dit, &input, n, Surface::Points, &[0], opts(long_frames)).unwrap();
+    assert_eq!(one.starts, vec![0]);
+    assert!(one.refit_errors.is_empty());
+    let windows = generate::window_starts(long_frames, cfg.frames, 2);
+    assert_eq!(long.starts, windows);
+    assert_eq!(long.refit_errors.len(), windows.len() - 1);
+    assert!(long.refit_errors.iter().all(|e| e.is_finite()), "{:?}", long.refit_errors);
+    let (a, b) = (&one.rig, &long.rig);
+    assert_eq!(b.frame_count(), long_frames);
+    assert_eq!(b.influences, a.influences);
+    let k = a.bone_count();
+    assert_eq!(b.bone_count(), k);
+    // The first window is the one-window generation, to the bit.
+    for t in 0..cfg.frames {
+        assert_eq!(b.bone_transforms(t), a.bone_transforms(t), "frame {t}");
+    }
+    // Later frames move, and every bone motion stays rigid.
+    let rest: Vec<glam::DVec3> = input[..n]
+        .iter()
+        .map(|p| glam::DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+        .collect();
+    let last = b.deform(&rest, long_frames - 1);
+    assert!(last.iter().all(|p| p.is_finite()));
+    let moved = last.iter().zip(&rest).map(|(p, q)| (*p - *q).length()).fold(0.0, f64::max);
+    assert!(moved > 1e-3, "{moved}");
+    for t in cfg.frames..long_frames {
+        for m in b.bone_transforms(t) {
+            assert!(
+                (m.rot.transpose() * m.rot).abs_diff_eq(glam::DMat3::IDENTITY, 1e-9),
+                "frame {t}: {:?}",
+                m.rot
+            );
+        }
+    }
+}
