@@ -255,8 +255,8 @@ fn solve_vertex(
     let nonzero = s.w.iter().filter(|w| **w > 0.0).count();
     let mut chosen = [0usize; MAX_INFLUENCES];
     let mut chosen_w = [0.0f64; MAX_INFLUENCES];
-    let used;
-    let err;
+    let mut used;
+    let mut err;
     if nonzero > keep {
         let mut all = [0usize; 32];
         for (a, slot) in all.iter_mut().enumerate().take(m) {
@@ -279,6 +279,29 @@ fn solve_vertex(
             err = kept_err;
         }
         used = keep;
+        // The bones the vertex uses now, solved again, where they fit it better: the cut
+        // may drop a bone the vertex needs, and then the step would leave it worse off
+        // than it started. Measured against the cut alone (session 17 note on issue 6):
+        // E_RMS 0.966, 0.924 and 0.892 in geometric mean over the 10 non-exact shared
+        // sequences at seeds 0-2, and 0.797 and 0.796 over five larger caches at seeds
+        // 0-1 (none of those worse), for 1.25x their time.
+        let mut current = [0usize; MAX_INFLUENCES];
+        let mut count = 0;
+        for (b, _) in inf.iter() {
+            if let Ok(slot) = s.cands.binary_search(&b) {
+                if !current[..count].contains(&slot) {
+                    current[count] = slot;
+                    count += 1;
+                }
+            }
+        }
+        current[..count].sort_unstable();
+        if (1..=keep).contains(&count) && current[..count] != chosen[..used] {
+            let (current_w, current_err) = subset_solve(s, m, c, &current[..count]);
+            if current_err < err {
+                (chosen, chosen_w, err, used) = (current, current_w, current_err, count);
+            }
+        }
     } else {
         let mut slot = 0;
         for a in 0..m {
@@ -419,6 +442,63 @@ mod tests {
             improved += (got[i] < plain[i] - tol) as usize;
         }
         assert!(improved > 0, "the exchange never found a better set");
+    }
+
+    #[test]
+    fn the_weight_step_never_leaves_a_vertex_worse_than_its_current_bones() {
+        // Each vertex starts on its best four bones of eight (by trying all 70 sets), with
+        // their best weights; the QP over all eight spreads wider, and its cut alone can
+        // miss that set.
+        let (rest, frames) = crate::solver::synthetic::bending_cylinder(2, 9);
+        let seq = Sequence::new(&rest, &frames).unwrap();
+        let k = 8;
+        let mut rng = crate::network::data::Rng::new(11);
+        let world: Vec<Rigid> = (0..seq.frame_count * k)
+            .map(|_| {
+                Rigid::from_quat_trans(
+                    DQuat::from_axis_angle(rng.unit_vector(), rng.range(0.0, 0.6)),
+                    0.3 * rng.unit_vector(),
+                )
+            })
+            .collect();
+        let mut best_sets = Vec::with_capacity(seq.vertices);
+        for i in 0..seq.vertices {
+            let x = |t: usize, b: usize| world[t * k + b].apply(seq.rest[i]);
+            let mut best = (f64::INFINITY, Influences::default());
+            for mask in 0u32..(1 << k) {
+                if mask.count_ones() != MAX_INFLUENCES as u32 {
+                    continue;
+                }
+                let set: Vec<usize> = (0..k).filter(|b| mask & (1 << b) != 0).collect();
+                let gram: Vec<f64> = set
+                    .iter()
+                    .flat_map(|&a| set.iter().map(move |&b| (a, b)))
+                    .map(|(a, b)| (0..seq.frame_count).map(|t| x(t, a).dot(x(t, b))).sum())
+                    .collect();
+                let rhs: Vec<f64> = set.iter().map(|&b| (0..seq.frame_count).map(|t| x(t, b).dot(seq.pos(t, i))).sum()).collect();
+                let mut w = vec![0.0; MAX_INFLUENCES];
+                simplex_qp(&gram, &rhs, MAX_INFLUENCES, &mut w, Start::Vertex);
+                let mut inf = Influences::default();
+                for (slot, (&b, &wb)) in set.iter().zip(&w).enumerate() {
+                    inf.bones[slot] = b as u32;
+                    inf.weights[slot] = wb;
+                }
+                let err: f64 = (0..seq.frame_count)
+                    .map(|t| (set.iter().zip(&w).map(|(&b, &wb)| wb * x(t, b)).sum::<DVec3>() - seq.pos(t, i)).length_squared())
+                    .sum();
+                if err < best.0 {
+                    best = (err, inf);
+                }
+            }
+            best_sets.push(best.1);
+        }
+        let before = crate::solver::transforms::vertex_errors(&seq, &best_sets, &world, k);
+        let mut influences = best_sets.clone();
+        update(&seq, &world, k, &SolverConfig::default(), &mut influences);
+        let after = crate::solver::transforms::vertex_errors(&seq, &influences, &world, k);
+        for i in 0..seq.vertices {
+            assert!(after[i] <= before[i] * (1.0 + 1e-9) + 1e-12, "vertex {i}: {} -> {}", before[i], after[i]);
+        }
     }
 
     #[test]
