@@ -93,10 +93,12 @@ pub enum Iterations {
 }
 
 /// The work `Iterations::Auto` spends, in vertices × frames × iterations. A solve costs
-/// 47-86 ns per vertex-frame-iteration on the 2-core development machine (K = 32,
-/// measured on the shared sequences and 10,000- and 40,000-vertex synthetic ones), so this
-/// caps an automatic solve at roughly 14-26 s there up to the 3,000,000 vertex-frames where
-/// [`AUTO_ITERATIONS_MIN`] takes over (morphsphere's 740 iterations took 14 s); beyond, the
+/// about 50-170 ns per vertex-frame-iteration on the 2-core development machine (K = 32;
+/// the most on short sequences, where the per-vertex work that does not grow with the
+/// frames weighs more), so this caps an automatic solve at roughly 15-50 s there up to the
+/// 3,000,000 vertex-frames where [`AUTO_ITERATIONS_MIN`] takes over (dembones_bone's 994
+/// iterations took 33 s with v0.9.0; a mesh searched on a subsample has a bound for each
+/// stage: 8,640 × 35 vertex-frames took 53 s); beyond, the
 /// 100 iterations take longer (60 s and 486 MB for a 40,000-vertex, 500-frame sheet from
 /// `tools/large_caches.py sheet DIR --frames 500`, session 14). The alternation keeps
 /// gaining long after 100 iterations where its bone swaps still pay: against a fixed 100,
