@@ -99,8 +99,8 @@ pub enum Iterations {
 /// 3,000,000 vertex-frames where [`AUTO_ITERATIONS_MIN`] takes over (dembones_bone's 994
 /// iterations took 33 s with v0.9.0; a mesh searched on a subsample has a bound for each
 /// stage: 8,640 × 35 vertex-frames took 53 s); beyond, the
-/// 100 iterations take longer (60 s and 486 MB for a 40,000-vertex, 500-frame sheet from
-/// `tools/large_caches.py sheet DIR --frames 500`, session 14). The alternation keeps
+/// 100 iterations take longer (84 s and 486 MB for a 40,000-vertex, 500-frame sheet from
+/// `tools/large_caches.py sheet DIR --frames 500`, v0.9.0). The alternation keeps
 /// gaining long after 100 iterations where its bone swaps still pay: against a fixed 100,
 /// this lowered E_RMS by 12% in geometric mean over 11 non-exact shared sequences and a
 /// 10,000-vertex soft body (fox_walk by 40%, morphsphere by 47%) for 1.97× the time, and

@@ -475,7 +475,10 @@ mod tests {
                     .flat_map(|&a| set.iter().map(move |&b| (a, b)))
                     .map(|(a, b)| (0..seq.frame_count).map(|t| x(t, a).dot(x(t, b))).sum())
                     .collect();
-                let rhs: Vec<f64> = set.iter().map(|&b| (0..seq.frame_count).map(|t| x(t, b).dot(seq.pos(t, i))).sum()).collect();
+                let rhs: Vec<f64> = set
+                    .iter()
+                    .map(|&b| (0..seq.frame_count).map(|t| x(t, b).dot(seq.pos(t, i))).sum())
+                    .collect();
                 let mut w = vec![0.0; MAX_INFLUENCES];
                 simplex_qp(&gram, &rhs, MAX_INFLUENCES, &mut w, Start::Vertex);
                 let mut inf = Influences::default();
@@ -497,7 +500,12 @@ mod tests {
         update(&seq, &world, k, &SolverConfig::default(), &mut influences);
         let after = crate::solver::transforms::vertex_errors(&seq, &influences, &world, k);
         for i in 0..seq.vertices {
-            assert!(after[i] <= before[i] * (1.0 + 1e-9) + 1e-12, "vertex {i}: {} -> {}", before[i], after[i]);
+            assert!(
+                after[i] <= before[i] * (1.0 + 1e-9) + 1e-12,
+                "vertex {i}: {} -> {}",
+                before[i],
+                after[i]
+            );
         }
     }
 
