@@ -293,6 +293,10 @@ pub struct GenerateArgs {
 /// Frames a later window observes from the one before, unless --context says otherwise.
 pub const DEFAULT_CONTEXT: usize = 4;
 
+/// Longest animation `generate` makes: at about 0.7 s a window of 6 new frames here,
+/// 10,000 frames take about 20 minutes, and the tracks stay small.
+pub const MAX_GENERATE_FRAMES: usize = 10_000;
+
 /// Checks observed frames and the context against the window and the input; returns the
 /// observed frames sorted.
 fn check_observed(
@@ -307,6 +311,9 @@ fn check_observed(
     obs.dedup();
     if frames < 2 {
         return Err(bad("frames", format!("{frames}: generate at least 2 frames")));
+    }
+    if frames > MAX_GENERATE_FRAMES {
+        return Err(bad("frames", format!("{frames}: generate at most {MAX_GENERATE_FRAMES} frames")));
     }
     if frames > window && (context == 0 || context >= window) {
         return Err(bad(
@@ -367,8 +374,23 @@ pub fn run_generate(args: GenerateArgs) -> Result<i32, ConvertError> {
         steps: args.steps,
         seed: args.seed,
     };
-    let generation =
-        generate_animation(&vae, &dit, &mesh.frames, n, Surface::Mesh(&mesh.triangles), &observed, opts).map_err(candle("generate"))?;
+    let bar = progress_bar(
+        args.quiet,
+        rigmo::dit::generate::window_starts(args.frames, vae.cfg.frames, args.context).len() as u64,
+    );
+    bar.set_message("windows");
+    let generation = generate_animation(
+        &vae,
+        &dit,
+        &mesh.frames,
+        n,
+        Surface::Mesh(&mesh.triangles),
+        &observed,
+        opts,
+        &mut |done, _| bar.set_position(done as u64),
+    )
+    .map_err(candle("generate"))?;
+    bar.finish_and_clear();
     let rig = generation.rig;
     let rest: Vec<DVec3> = mesh.rest().iter().map(rigmo_converter::driver::to_dvec).collect();
     let seconds = t0.elapsed().as_secs_f64();

@@ -129,8 +129,9 @@ fn trains_generates_and_evaluates() {
     let (o, other) = generate("c.glb", &["--observe", "0,5", "--frames", "6", "--seed", "2"]);
     ok(&o);
     assert_ne!(std::fs::read(&glb).unwrap(), std::fs::read(&other).unwrap());
-    // A PC2 of prediction from the rest frame has the requested length.
-    let (o, pc2) = generate("p.pc2", &["--frames", "4"]);
+    // A PC2 of prediction from the rest frame has the requested length (one window: the
+    // context does not matter).
+    let (o, pc2) = generate("p.pc2", &["--frames", "4", "--context", "9"]);
     ok(&o);
     assert_eq!(std::fs::read(&pc2).unwrap().len(), 32 + 4 * n * 12);
 
@@ -170,6 +171,7 @@ fn trains_generates_and_evaluates() {
         (vec!["--frames", "14", "--context", "0"], 2),
         (vec!["--observe", "0,6", "--frames", "6"], 2),
         (vec!["--frames", "1"], 2),
+        (vec!["--frames", "10001"], 2),
     ] {
         let (o, _) = generate("bad.glb", &extra);
         assert_eq!(o.status.code(), Some(code), "{extra:?}: {}", String::from_utf8_lossy(&o.stderr));
@@ -221,70 +223,42 @@ fn trains_generates_and_evaluates() {
     }
 }
 
+/// `rigmo generate` on the bundled fox walk with the weights shipped in models/; returns
+/// the summary line and the frames of the written .glb.
+fn generate_fox(out: &Path, extra: &[&str]) -> (String, usize) {
+    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
+    let (vae, dit) = (
+        root.join("models/rigmo-cpu.safetensors"),
+        root.join("models/rigmo-dit-cpu.safetensors"),
+    );
+    let input = golden_dir().join("fox_walk/anim.pc2");
+    let mut args = vec!["generate", input.to_str().unwrap(), "--fps", "30", "-o", out.to_str().unwrap()];
+    args.extend_from_slice(&["--vae", vae.to_str().unwrap(), "--dit", dit.to_str().unwrap()]);
+    args.extend_from_slice(extra);
+    let line = ok(&run(&args, &[]));
+    (line, evaluate_glb(&std::fs::read(out).unwrap()).unwrap().len())
+}
+
+/// The number after `key` in a summary line.
+fn number_after(line: &str, key: &str) -> f64 {
+    let rest = line.split(key).nth(1).unwrap_or_else(|| panic!("no {key:?} in {line}"));
+    rest.split([',', ' ', ';']).next().unwrap().parse().unwrap()
+}
+
 /// The weights shipped in models/ load together and generate on a bundled example.
 #[test]
 fn shipped_models_generate_on_the_fox() {
-    let root = Path::new(env!("CARGO_MANIFEST_DIR")).join("..");
     let d = common::tmp("dit", "shipped");
-    let out = d.join("fox.glb");
-    let o = run(
-        &[
-            "generate",
-            golden_dir().join("fox_walk/anim.pc2").to_str().unwrap(),
-            "--fps",
-            "30",
-            "--observe",
-            "0,9",
-            "-o",
-            out.to_str().unwrap(),
-            "--vae",
-            root.join("models/rigmo-cpu.safetensors").to_str().unwrap(),
-            "--dit",
-            root.join("models/rigmo-dit-cpu.safetensors").to_str().unwrap(),
-        ],
-        &[],
-    );
-    let line = ok(&o);
-    assert_eq!(evaluate_glb(&std::fs::read(&out).unwrap()).unwrap().len(), 10);
+    let (line, frames) = generate_fox(&d.join("fox.glb"), &["--observe", "0,9"]);
+    assert_eq!(frames, 10);
     // The in-between frames stay near the walk (CD-L1 in the unit cube of frame 0).
-    let l1: f64 = line.split("CD-L1 ").nth(1).unwrap().split(',').next().unwrap().parse().unwrap();
-    assert!(l1 < 0.1, "{line}");
+    assert!(number_after(&line, "CD-L1 ") < 0.1, "{line}");
 
     // The whole 22-frame walk, window by window, keyed every 9 frames: it stays as near,
     // and the one rig reproduces what each later window's own rig made to within 5% of
     // the diagonal (2.6% measured).
-    let out = d.join("fox22.glb");
-    let o = run(
-        &[
-            "generate",
-            golden_dir().join("fox_walk/anim.pc2").to_str().unwrap(),
-            "--fps",
-            "30",
-            "--observe",
-            "0,9,18",
-            "--frames",
-            "22",
-            "-o",
-            out.to_str().unwrap(),
-            "--vae",
-            root.join("models/rigmo-cpu.safetensors").to_str().unwrap(),
-            "--dit",
-            root.join("models/rigmo-dit-cpu.safetensors").to_str().unwrap(),
-        ],
-        &[],
-    );
-    let line = ok(&o);
-    assert_eq!(evaluate_glb(&std::fs::read(&out).unwrap()).unwrap().len(), 22);
-    let l1: f64 = line.split("CD-L1 ").nth(1).unwrap().split(',').next().unwrap().parse().unwrap();
-    assert!(l1 < 0.1, "{line}");
-    let refit: f64 = line
-        .split("worst refit ")
-        .nth(1)
-        .unwrap()
-        .split(' ')
-        .next()
-        .unwrap()
-        .parse()
-        .unwrap();
-    assert!(refit < 0.05, "{line}");
+    let (line, frames) = generate_fox(&d.join("fox22.glb"), &["--observe", "0,9,18", "--frames", "22"]);
+    assert_eq!(frames, 22);
+    assert!(number_after(&line, "CD-L1 ") < 0.1, "{line}");
+    assert!(number_after(&line, "worst refit ") < 0.05, "{line}");
 }

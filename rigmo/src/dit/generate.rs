@@ -128,11 +128,15 @@ pub fn world_tracks(vae: &RigMoVae, prepared: &Prepared, latents: &MotionLatents
 
 /// Where each window of a generation starts: the first at frame 0, each next one
 /// `window − context` frames after the one before, so that it observes the last
-/// `context` frames made so far. The last window may reach past `frames`.
-/// Needs 1 ≤ `context` < `window`.
+/// `context` frames made so far. The last window may reach past `frames`. Up to
+/// `window` frames there is one window whatever the context; beyond, it needs
+/// 1 ≤ `context` < `window`.
 pub fn window_starts(frames: usize, window: usize, context: usize) -> Vec<usize> {
-    assert!(context >= 1 && context < window, "context {context} for a window of {window}");
     let mut starts = vec![0];
+    if frames <= window {
+        return starts;
+    }
+    assert!(context >= 1 && context < window, "context {context} for a window of {window}");
     while let Some(&s) = starts.last() {
         if s + window >= frames {
             break;
@@ -177,6 +181,7 @@ const REFIT_STEPS: usize = 4;
 /// kept, and each new frame's bone motions are fitted to the frame the window's rig made
 /// (hard-label Procrustes, then [`REFIT_STEPS`] transform steps with the weights fixed).
 /// The root of a new frame is the window's root composed with the root at its start.
+/// `progress` hears (windows done, windows) after each window.
 pub fn generate_animation(
     vae: &RigMoVae,
     dit: &MotionDit,
@@ -185,6 +190,7 @@ pub fn generate_animation(
     surface: Surface,
     observed: &[usize],
     opts: GenerateOptions,
+    progress: &mut dyn FnMut(usize, usize),
 ) -> Result<Generation> {
     use crate::network::infer::influences_from_bones;
     use crate::skinning::skin_points_lbs;
@@ -208,14 +214,15 @@ pub fn generate_animation(
         (hi - lo).length().max(f64::MIN_POSITIVE)
     };
     let mut refit_errors = Vec::new();
+    progress(1, starts.len());
     for (j, &start) in starts.iter().enumerate().skip(1) {
         // The window: the context frames as the shared rig makes them, observed input
         // frames inside it; the other frames are filled by `prepare`.
         let mut frames = vec![[0.0f32; 3]; window * n];
         let mut local_observed: Vec<usize> = (0..opts.context).collect();
         for p in 0..opts.context {
-            let made = skin_points_lbs(&rest, &influences, &world[(start + p) * k..(start + p + 1) * k]);
-            frames[p * n..(p + 1) * n].iter_mut().zip(&made).for_each(|(d, s)| *d = to_f32(s));
+            let pose = skin_points_lbs(&rest, &influences, &world[(start + p) * k..(start + p + 1) * k]);
+            frames[p * n..(p + 1) * n].iter_mut().zip(&pose).for_each(|(d, s)| *d = to_f32(s));
         }
         for &f in observed.iter().filter(|&&f| f >= start + opts.context && f < start + window) {
             frames[(f - start) * n..(f - start + 1) * n].copy_from_slice(&input[f * n..(f + 1) * n]);
@@ -231,8 +238,8 @@ pub fn generate_animation(
         let new: Vec<usize> = (opts.context..window).filter(|p| start + p < opts.frames).collect();
         let mut targets = Vec::with_capacity(new.len() * n);
         for &p in &new {
-            let made = skin_points_lbs(&window_rest, &influences_j, &world_j[p * k_j..(p + 1) * k_j]);
-            targets.extend(made.iter().map(to_f32));
+            let pose = skin_points_lbs(&window_rest, &influences_j, &world_j[p * k_j..(p + 1) * k_j]);
+            targets.extend(pose.iter().map(to_f32));
             root.push(root_j[p].compose(&root[start]));
         }
         let (fitted, error) = refit_tracks(
@@ -244,6 +251,7 @@ pub fn generate_animation(
         .map_err(|e| candle_core::Error::Msg(format!("window at frame {start}: {e}")))?;
         refit_errors.push((error / (n * new.len()).max(1) as f64).sqrt() / diagonal);
         world.extend(fitted);
+        progress(j + 1, starts.len());
     }
     let rig = Rig::from_world_tracks(prepared.bones, influences, root, &world);
     Ok(Generation { rig, starts, refit_errors })

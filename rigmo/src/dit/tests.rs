@@ -15,6 +15,19 @@ fn vae() -> RigMoVae {
     new_model(&Config::tiny(), 3, &Device::Cpu).unwrap().0
 }
 
+/// The tiny VAE with random output heads: zero-initialised ones would make every motion
+/// the identity.
+fn moving_vae() -> RigMoVae {
+    let dev = Device::Cpu;
+    let (vae, varmap) = new_model(&Config::tiny(), 3, &dev).unwrap();
+    for (name, var) in varmap.data().lock().unwrap().iter() {
+        if name.contains("fc2") || name.contains("head2") {
+            var.set(&Tensor::randn(0f32, 0.3, var.shape(), &dev).unwrap()).unwrap();
+        }
+    }
+    vae
+}
+
 fn windows(vae: &RigMoVae, count: usize, seed: u64) -> Vec<LatentWindow> {
     let cfg = &vae.cfg;
     let mut rng = Rng::new(seed);
@@ -217,13 +230,7 @@ fn short_training_run_lowers_the_loss() {
 fn world_tracks_reproduce_the_vae_reconstruction_in_world_units() {
     use crate::network::data::batch;
     let dev = Device::Cpu;
-    let (vae, varmap) = new_model(&Config::tiny(), 3, &dev).unwrap();
-    // Zero-initialised heads would make every motion the identity; give them values.
-    for (name, var) in varmap.data().lock().unwrap().iter() {
-        if name.contains("fc2") || name.contains("head2") {
-            var.set(&Tensor::randn(0f32, 0.3, var.shape(), &dev).unwrap()).unwrap();
-        }
-    }
+    let vae = moving_vae();
     let cfg = &vae.cfg;
     let mut rng = Rng::new(21);
     let seq = generate_sequence(&mut rng, cfg.points, cfg.frames);
@@ -269,6 +276,9 @@ fn world_tracks_reproduce_the_vae_reconstruction_in_world_units() {
 #[test]
 fn windows_overlap_by_the_context_and_cover_every_frame() {
     assert_eq!(generate::window_starts(10, 10, 4), vec![0]);
+    // One window needs no context.
+    assert_eq!(generate::window_starts(10, 10, 0), vec![0]);
+    assert_eq!(generate::window_starts(7, 10, 12), vec![0]);
     assert_eq!(generate::window_starts(11, 10, 4), vec![0, 6]);
     assert_eq!(generate::window_starts(30, 10, 4), vec![0, 6, 12, 18, 24]);
     for frames in 2..40 {
@@ -331,13 +341,7 @@ fn refitting_recovers_motions_the_weights_can_make() {
 #[test]
 fn a_long_generation_keeps_its_first_window_and_one_rig() {
     let dev = Device::Cpu;
-    let (vae, varmap) = new_model(&Config::tiny(), 3, &dev).unwrap();
-    // Zero-initialised heads would make every motion the identity; give them values.
-    for (name, var) in varmap.data().lock().unwrap().iter() {
-        if name.contains("fc2") || name.contains("head2") {
-            var.set(&Tensor::randn(0f32, 0.3, var.shape(), &dev).unwrap()).unwrap();
-        }
-    }
+    let vae = moving_vae();
     let cfg = &vae.cfg;
     let (dit, _) = new_dit(&DitConfig::tiny(), &vae, 4, &dev).unwrap();
     let mut rng = Rng::new(5);
@@ -349,13 +353,19 @@ fn a_long_generation_keeps_its_first_window_and_one_rig() {
         steps: 3,
         seed: 9,
     };
-    let one = generate::generate_animation(&vae, &dit, &input, n, Surface::Points, &[0], opts(cfg.frames)).unwrap();
+    let one = generate::generate_animation(&vae, &dit, &input, n, Surface::Points, &[0], opts(cfg.frames), &mut |_, _| {}).unwrap();
     let long_frames = 3 * cfg.frames + 1;
-    let long = generate::generate_animation(&vae, &dit, &input, n, Surface::Points, &[0], opts(long_frames)).unwrap();
+    let mut heard = Vec::new();
+    let long = generate::generate_animation(&vae, &dit, &input, n, Surface::Points, &[0], opts(long_frames), &mut |done, of| {
+        heard.push((done, of))
+    })
+    .unwrap();
     assert_eq!(one.starts, vec![0]);
     assert!(one.refit_errors.is_empty());
     let windows = generate::window_starts(long_frames, cfg.frames, 2);
     assert_eq!(long.starts, windows);
+    let count = windows.len();
+    assert_eq!(heard, (1..=count).map(|done| (done, count)).collect::<Vec<_>>());
     assert_eq!(long.refit_errors.len(), windows.len() - 1);
     assert!(long.refit_errors.iter().all(|e| e.is_finite()), "{:?}", long.refit_errors);
     let (a, b) = (&one.rig, &long.rig);

@@ -368,6 +368,48 @@ mod tests {
     use super::*;
     use glam::DQuat;
 
+    /// Rigid motions [T, K] unrelated to any mesh's.
+    fn random_motions(frames: usize, k: usize, seed: u64) -> Vec<Rigid> {
+        let mut rng = crate::network::data::Rng::new(seed);
+        (0..frames * k)
+            .map(|_| {
+                Rigid::from_quat_trans(
+                    DQuat::from_axis_angle(rng.unit_vector(), rng.range(0.0, 0.6)),
+                    0.3 * rng.unit_vector(),
+                )
+            })
+            .collect()
+    }
+
+    /// Vertex `i`'s normal equations over `bones`, written out: G_jl = Σ_t x_j·x_l and
+    /// h_j = Σ_t x_j·v.
+    fn normal_equations(seq: &Sequence, world: &[Rigid], k: usize, i: usize, bones: &[usize]) -> (Vec<f64>, Vec<f64>) {
+        let x = |t: usize, b: usize| world[t * k + b].apply(seq.rest[i]);
+        let gram = bones
+            .iter()
+            .flat_map(|&a| bones.iter().map(move |&b| (a, b)))
+            .map(|(a, b)| (0..seq.frame_count).map(|t| x(t, a).dot(x(t, b))).sum())
+            .collect();
+        let rhs = bones
+            .iter()
+            .map(|&b| (0..seq.frame_count).map(|t| x(t, b).dot(seq.pos(t, i))).sum())
+            .collect();
+        (gram, rhs)
+    }
+
+    /// Vertex `i`'s best weights on at most four `bones`, from the simplex QP.
+    fn weights_on(seq: &Sequence, world: &[Rigid], k: usize, i: usize, bones: &[usize]) -> Influences {
+        let (gram, rhs) = normal_equations(seq, world, k, i, bones);
+        let mut w = vec![0.0; bones.len()];
+        simplex_qp(&gram, &rhs, bones.len(), &mut w, Start::Vertex);
+        let mut inf = Influences::default();
+        for (slot, (&b, &wb)) in bones.iter().zip(&w).enumerate() {
+            inf.bones[slot] = b as u32;
+            inf.weights[slot] = wb;
+        }
+        inf
+    }
+
     #[test]
     fn the_top_four_cut_is_no_worse_than_keeping_the_largest_weights() {
         // Every bone is a candidate (K ≤ --candidates), and the motions are unrelated to the
@@ -375,15 +417,7 @@ mod tests {
         let (rest, frames) = crate::solver::synthetic::bending_cylinder(2, 9);
         let seq = Sequence::new(&rest, &frames).unwrap();
         let k = 8;
-        let mut rng = crate::network::data::Rng::new(3);
-        let world: Vec<Rigid> = (0..seq.frame_count * k)
-            .map(|_| {
-                Rigid::from_quat_trans(
-                    DQuat::from_axis_angle(rng.unit_vector(), rng.range(0.0, 0.6)),
-                    0.3 * rng.unit_vector(),
-                )
-            })
-            .collect();
+        let world = random_motions(seq.frame_count, k, 3);
         let cfg = SolverConfig::default();
         let mut influences = vec![Influences::one_hot(0); seq.vertices];
         let errors = update(&seq, &world, k, &cfg, &mut influences);
@@ -392,33 +426,14 @@ mod tests {
             // The plain rule, written out: the QP over all bones, its four largest weights,
             // the QP again on those.
             let all: Vec<usize> = (0..k).collect();
-            let x = |t: usize, b: usize| world[t * k + b].apply(seq.rest[i]);
-            let gram: Vec<f64> = (0..k * k)
-                .map(|e| (0..seq.frame_count).map(|t| x(t, e / k).dot(x(t, e % k))).sum())
-                .collect();
-            let rhs: Vec<f64> = all
-                .iter()
-                .map(|&b| (0..seq.frame_count).map(|t| x(t, b).dot(seq.pos(t, i))).sum())
-                .collect();
+            let (gram, rhs) = normal_equations(&seq, &world, k, i, &all);
             let mut w = vec![0.0; k];
             simplex_qp(&gram, &rhs, k, &mut w, Start::Vertex);
             let mut order = all.clone();
             order.sort_by(|&a, &b| w[b].total_cmp(&w[a]).then(a.cmp(&b)));
             let mut largest = order[..MAX_INFLUENCES].to_vec();
             largest.sort_unstable();
-            let sub_gram: Vec<f64> = largest
-                .iter()
-                .flat_map(|&a| largest.iter().map(move |&b| (a, b)))
-                .map(|(a, b)| gram[a * k + b])
-                .collect();
-            let sub_rhs: Vec<f64> = largest.iter().map(|&a| rhs[a]).collect();
-            let mut sub_w = vec![0.0; MAX_INFLUENCES];
-            simplex_qp(&sub_gram, &sub_rhs, MAX_INFLUENCES, &mut sub_w, Start::Vertex);
-            let mut inf = Influences::default();
-            for (slot, (&b, &w)) in largest.iter().zip(&sub_w).enumerate() {
-                inf.bones[slot] = b as u32;
-                inf.weights[slot] = w;
-            }
+            let inf = weights_on(&seq, &world, k, i, &largest);
             plain_rule.push(inf);
         }
         // The weight step's own answer, the error it reports for it, and the plain rule's.
@@ -452,15 +467,7 @@ mod tests {
         let (rest, frames) = crate::solver::synthetic::bending_cylinder(2, 9);
         let seq = Sequence::new(&rest, &frames).unwrap();
         let k = 8;
-        let mut rng = crate::network::data::Rng::new(11);
-        let world: Vec<Rigid> = (0..seq.frame_count * k)
-            .map(|_| {
-                Rigid::from_quat_trans(
-                    DQuat::from_axis_angle(rng.unit_vector(), rng.range(0.0, 0.6)),
-                    0.3 * rng.unit_vector(),
-                )
-            })
-            .collect();
+        let world = random_motions(seq.frame_count, k, 11);
         let mut best_sets = Vec::with_capacity(seq.vertices);
         for i in 0..seq.vertices {
             let x = |t: usize, b: usize| world[t * k + b].apply(seq.rest[i]);
@@ -470,24 +477,9 @@ mod tests {
                     continue;
                 }
                 let set: Vec<usize> = (0..k).filter(|b| mask & (1 << b) != 0).collect();
-                let gram: Vec<f64> = set
-                    .iter()
-                    .flat_map(|&a| set.iter().map(move |&b| (a, b)))
-                    .map(|(a, b)| (0..seq.frame_count).map(|t| x(t, a).dot(x(t, b))).sum())
-                    .collect();
-                let rhs: Vec<f64> = set
-                    .iter()
-                    .map(|&b| (0..seq.frame_count).map(|t| x(t, b).dot(seq.pos(t, i))).sum())
-                    .collect();
-                let mut w = vec![0.0; MAX_INFLUENCES];
-                simplex_qp(&gram, &rhs, MAX_INFLUENCES, &mut w, Start::Vertex);
-                let mut inf = Influences::default();
-                for (slot, (&b, &wb)) in set.iter().zip(&w).enumerate() {
-                    inf.bones[slot] = b as u32;
-                    inf.weights[slot] = wb;
-                }
+                let inf = weights_on(&seq, &world, k, i, &set);
                 let err: f64 = (0..seq.frame_count)
-                    .map(|t| (set.iter().zip(&w).map(|(&b, &wb)| wb * x(t, b)).sum::<DVec3>() - seq.pos(t, i)).length_squared())
+                    .map(|t| (inf.iter().map(|(b, wb)| wb * x(t, b as usize)).sum::<DVec3>() - seq.pos(t, i)).length_squared())
                     .sum();
                 if err < best.0 {
                     best = (err, inf);
