@@ -182,6 +182,7 @@ const REFIT_STEPS: usize = 4;
 /// (hard-label Procrustes, then [`REFIT_STEPS`] transform steps with the weights fixed).
 /// The root of a new frame is the window's root composed with the root at its start.
 /// `progress` hears (windows done, windows) after each window.
+#[allow(clippy::too_many_arguments)]
 pub fn generate_animation(
     vae: &RigMoVae,
     dit: &MotionDit,
