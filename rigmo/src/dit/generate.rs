@@ -210,10 +210,7 @@ pub fn generate_animation(
     root.truncate(made);
     world.truncate(made * k);
     let influences = influences_from_bones(&rest, &prepared.bones, 4);
-    let diagonal = {
-        let (lo, hi) = crate::metrics::bbox(&rest);
-        (hi - lo).length().max(f64::MIN_POSITIVE)
-    };
+    let diagonal = crate::math::bbox_diagonal(rest.iter().copied()).max(f64::MIN_POSITIVE);
     let mut refit_errors = Vec::new();
     progress(1, starts.len());
     for (j, &start) in starts.iter().enumerate().skip(1) {
