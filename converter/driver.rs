@@ -52,7 +52,8 @@ pub enum NetworkStart {
 }
 
 pub struct Converted {
-    /// [N] rest positions in f64, the bind pose writers use.
+    /// [N] bind positions in f64 (float32-exact), the ones writers store: the first
+    /// frame, or where the solver's bind-pose step moved it.
     pub rest: Vec<DVec3>,
     pub rig: Rig,
     pub solve: SolveReport,
@@ -109,16 +110,18 @@ pub fn convert_with(
             rigmo::solver::solve_with_proposal(&seq, &opts.solver, Some(&mut propose), progress).map_err(rig_err)?
         }
     };
-    let rig = rigmo::solver::quantize_rig(&seq, rig, opts.weights.scale(), QUANTIZED_REFIT_SWEEPS);
+    let mut rig = rigmo::solver::quantize_rig(&seq, rig, opts.weights.scale(), QUANTIZED_REFIT_SWEEPS);
+    // The bind pose the rig was fitted to: the first frame, or where the solver moved it.
+    let bind = rig.rest.take().unwrap_or_else(|| rest.clone());
     // Bones whose weights all rounded to zero are no longer in the file.
     let mut solve = solve;
     solve.bones_pruned += solve.bones_used - rig.bone_count();
     solve.bones_used = rig.bone_count();
     let seconds_solve = started.elapsed().as_secs_f64();
     let started = Instant::now();
-    let metrics = measure(mesh, &rest, &rig, opts.chamfer_frames);
+    let metrics = measure(mesh, &bind, &rig, opts.chamfer_frames);
     Ok(Converted {
-        rest,
+        rest: bind,
         rig,
         solve,
         metrics,
@@ -128,10 +131,13 @@ pub fn convert_with(
 }
 
 /// E_RMS and max error over every frame; Chamfer over `chamfer_frames` evenly spaced ones.
+/// `rest` [N] is the bind pose `rig` deforms; both errors are normalised by the input's
+/// first frame, as the judge normalises them.
 pub fn measure(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, chamfer_frames: usize) -> Metrics {
     let t_count = mesh.frame_count();
-    let mut acc = ErrorAccumulator::new(rest);
-    let (centre, inv) = chamfer_normalisation(rest);
+    let first: Vec<DVec3> = mesh.rest().iter().map(to_dvec).collect();
+    let mut acc = ErrorAccumulator::new(&first);
+    let (centre, inv) = chamfer_normalisation(&first);
     let chamfer_at: Vec<usize> = if chamfer_frames == 0 {
         (0..t_count).collect()
     } else {

@@ -186,6 +186,9 @@ pub struct SettingsArgs {
     /// Each solver iteration first carries the bone tracks up to this many times their last step further (each bone about its weighted rest centroid), then solves weights and tracks from there; an iteration that ends worse is undone and the factor halved (each one that does not doubles it back). Against 0: E_RMS 0.88× in geometric mean over 10 shared sequences, 0.83× over five 8,000-40,000-vertex caches. 0 turns it off. [default: 1]
     #[arg(long, value_name = "FACTOR")]
     pub extrapolation: Option<f64>,
+    /// After the alternation, rounds of moving each vertex's bind position to where its skinned trajectory best follows the input, then weight and transform steps, until a round gains less than --tolerance --patience times. The file's mesh is then that bind pose, not the first frame (the report's solver.rest.moved says how far it moved). 0 keeps the first frame as the bind pose. [default: 100]
+    #[arg(long, value_name = "N")]
+    pub rest_iterations: Option<usize>,
     /// Skin weight encoding (normalised integers in glTF; USD gets the same values). [default: u16]
     #[arg(long, value_enum)]
     pub weights: Option<WeightsArg>,
@@ -238,6 +241,7 @@ impl SettingsArgs {
         take!(restarts, s.solver.restarts);
         take!(coarse_vertices, s.solver.coarse_vertices);
         take!(extrapolation, s.solver.extrapolation);
+        take!(rest_iterations, s.solver.rest_iterations);
         take!(formats, s.formats);
         if let Some(w) = self.weights {
             s.weights = match w {

@@ -213,8 +213,9 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
     let t_count = rig.frame_count();
     let mut b = Builder::default();
 
-    // Mesh.
-    let positions: Vec<f32> = mesh.rest().iter().flatten().copied().collect();
+    // Mesh: the bind positions the rig was fitted to (float32-exact).
+    let bind: Vec<[f32; 3]> = rest.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
+    let positions: Vec<f32> = bind.iter().flatten().copied().collect();
     // Quantised positions: q = round((p - lo) / step) in 0..=65535, one step for all three
     // axes (see the skin below for why). Read as normalised, u = q / 65535 and
     // p = lo + size·u, with size = 65535·step: `dequant` holds (lo, size).
@@ -222,7 +223,7 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
     let (pos_acc, nrm_acc) = if opts.quantize {
         let mut lo = [f32::INFINITY; 3];
         let mut hi = [f32::NEG_INFINITY; 3];
-        for p in mesh.rest() {
+        for p in &bind {
             for c in 0..3 {
                 lo[c] = lo[c].min(p[c]);
                 hi[c] = hi[c].max(p[c]);
@@ -232,7 +233,7 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
         let step = if extent > 0.0 { extent / 65535.0 } else { 1.0 };
         let mut bytes = Vec::with_capacity(n * 8);
         let (mut qlo, mut qhi) = ([u16::MAX; 3], [0u16; 3]);
-        for p in mesh.rest() {
+        for p in &bind {
             for c in 0..3 {
                 let q = (((p[c] - lo[c]) / step).round()).clamp(0.0, 65535.0) as u16;
                 qlo[c] = qlo[c].min(q);

@@ -138,7 +138,7 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &UsdOptions) 
         rest: rest_local,
         translations,
         rotations,
-        points: mesh.rest().iter().flatten().copied().collect(),
+        points: rest.iter().flat_map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect(),
         normals: vertex_normals(rest, &mesh.triangles).into_iter().flatten().collect(),
         indices: mesh.triangles.iter().flatten().map(|&i| i as i32).collect(),
         joint_indices,

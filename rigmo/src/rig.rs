@@ -17,6 +17,10 @@ pub struct Rig {
     /// [T, K] local motion T_k,local(t), so the bone's full motion is T_root · T_k,local,
     /// mapping rest-pose points to frame t.
     pub local: Vec<Rigid>,
+    /// [N] bind positions the weights and tracks were fitted to, where the solver moved
+    /// them off the sequence's first frame ([`crate::solver::rest`]); `None`: the first
+    /// frame is the bind pose.
+    pub rest: Option<Vec<DVec3>>,
 }
 
 impl Rig {
@@ -47,12 +51,19 @@ impl Rig {
             influences,
             root,
             local,
+            rest: None,
         }
     }
 
-    /// Skinned positions of frame `t`: [N].
-    pub fn deform(&self, rest: &[DVec3], t: usize) -> Vec<DVec3> {
-        skin_points_lbs(rest, &self.influences, &self.bone_transforms(t))
+    /// Skinned positions of frame `t`: [N]. `first` [N] is the sequence's first frame, the
+    /// bind pose unless the rig carries its own ([`Rig::rest`]).
+    pub fn deform(&self, first: &[DVec3], t: usize) -> Vec<DVec3> {
+        skin_points_lbs(self.bind_pose(first), &self.influences, &self.bone_transforms(t))
+    }
+
+    /// [N] the bind positions: the rig's own where the solver moved them, else `first`.
+    pub fn bind_pose<'a>(&'a self, first: &'a [DVec3]) -> &'a [DVec3] {
+        self.rest.as_deref().unwrap_or(first)
     }
 
     /// Bones that carry weight on at least one vertex.

@@ -9,6 +9,7 @@
 pub mod coarse;
 pub mod init;
 pub mod qp;
+pub mod rest;
 pub mod transforms;
 pub mod weights;
 
@@ -58,6 +59,9 @@ pub struct SolverConfig {
     /// Largest factor by which each alternation first carries the bone tracks further
     /// along their last step ([`Momentum`]); 0 turns it off.
     pub extrapolation: f64,
+    /// Most rounds of bind-pose, weight and transform steps after the alternation
+    /// ([`rest::refine`]); 0 keeps the first frame as the bind pose.
+    pub rest_iterations: usize,
 }
 
 impl Default for SolverConfig {
@@ -79,6 +83,7 @@ impl Default for SolverConfig {
             pilot_iterations: 5,
             coarse_vertices: coarse::DEFAULT_COARSE_VERTICES,
             extrapolation: DEFAULT_EXTRAPOLATION,
+            rest_iterations: DEFAULT_REST_ITERATIONS,
         }
     }
 }
@@ -265,6 +270,12 @@ pub struct SolveReport {
     pub set_aside_iterations: usize,
     /// E_RMS after initialisation and after each iteration.
     pub e_rms_history: Vec<f64>,
+    /// Rounds of the bind-pose refinement after the alternation ([`rest::refine`]), the
+    /// E_RMS they ended at, and the farthest any bind position moved from the first
+    /// frame, as a fraction of its bounding-box diagonal.
+    pub rest_iterations: usize,
+    pub rest_e_rms: f64,
+    pub rest_moved: f64,
 }
 
 /// One progress event: which stage and, during the alternation, the current E_RMS.
@@ -394,7 +405,7 @@ pub fn solve_with_proposal(
             set_aside_iterations: state.set_aside.1,
             ..report
         };
-        return Ok(finish(seq, state, report, k_req, diag));
+        return Ok(finish(seq, cfg, state, report, k_req, diag));
     };
     // 1-2 on a subsample, then 2 again on the full mesh from its rig.
     let sub = coarse::subsample(seq, size);
@@ -421,7 +432,7 @@ pub fn solve_with_proposal(
     let mut state = State::start(seq, influences, coarse_state.world, coarse_state.k, diag);
     state.reseeded = coarse_state.reseeded;
     alternate(seq, cfg, &mut state, limit, true, diag, progress);
-    Ok(finish(seq, state, report, k_req, diag))
+    Ok(finish(seq, cfg, state, report, k_req, diag))
 }
 
 /// Steps 1-2 of a solve: the starts, their pilots and halving, and the alternation of the
@@ -555,17 +566,40 @@ fn successive_halving(
 
 /// 3. Drops bones without weight, describes each kept bone as a Gaussian, factors out the
 /// root track, and completes the report.
-fn finish(seq: &Sequence, state: State, mut report: SolveReport, k_req: usize, diag: f64) -> (Rig, SolveReport) {
+fn finish(seq: &Sequence, cfg: &SolverConfig, mut state: State, mut report: SolveReport, k_req: usize, diag: f64) -> (Rig, SolveReport) {
     report.iterations = state.iterations_done;
     report.e_rms_history = state.history.clone();
     report.bones_reseeded = state.reseeded;
+    let refined = rest::refine(
+        seq,
+        cfg,
+        &mut state.influences,
+        &mut state.world,
+        state.k,
+        state.err,
+        cfg.rest_iterations,
+        diag,
+    );
+    report.rest_iterations = refined.rounds;
+    report.rest_e_rms = crate::metrics::e_rms_from_sum(refined.err, seq.vertices, seq.frame_count, diag);
+    let moved = refined
+        .rest
+        .iter()
+        .zip(seq.rest)
+        .map(|(a, b)| (*a - *b).length())
+        .fold(0.0, f64::max);
+    report.rest_moved = if diag > 0.0 { moved / diag } else { 0.0 };
     let (influences, world, kept) = prune(state.influences, state.world, state.k, seq.frame_count);
     let kept = kept.len();
     report.bones_used = kept;
     report.bones_pruned = k_req - kept.min(k_req);
-    let bones = fit_gaussians(seq.rest, &influences, kept, diag);
+    let bones = fit_gaussians(&refined.rest, &influences, kept, diag);
     let root = root_track(seq);
-    (Rig::from_world_tracks(bones, influences, root, &world), report)
+    let mut rig = Rig::from_world_tracks(bones, influences, root, &world);
+    if refined.rounds > 0 {
+        rig.rest = Some(refined.rest);
+    }
+    (rig, report)
 }
 
 /// The rig as a file with integer weights carries it: every vertex's weights rounded to
@@ -575,7 +609,7 @@ fn finish(seq: &Sequence, state: State, mut report: SolveReport, k_req: usize, d
 /// ±10⁴-diagonal motions of a bone weighted 1e-7) stop cancelling once a weight rounds to
 /// zero. Each sweep lowers the error for the rounded weights; the Gaussians are kept. A
 /// bone all of whose weights round to zero is dropped (the rest keep their order), so the
-/// file has no joint that moves nothing.
+/// file has no joint that moves nothing. The rig's own bind pose, where it has one, is kept.
 pub fn quantize_rig(seq: &Sequence, rig: Rig, scale: u32, sweeps: usize) -> Rig {
     let influences: Vec<Influences> = rig
         .influences
@@ -586,10 +620,18 @@ pub fn quantize_rig(seq: &Sequence, rig: Rig, scale: u32, sweeps: usize) -> Rig 
     let (influences, mut world, kept) = prune(influences, world, rig.bone_count(), rig.frame_count());
     let bones: Vec<GaussianBone> = kept.iter().map(|&b| rig.bones[b].clone()).collect();
     let k = bones.len();
+    let bind = Sequence {
+        rest: rig.bind_pose(seq.rest),
+        ..*seq
+    };
     for _ in 0..sweeps {
-        transforms::update(seq, &influences, &mut world, k);
+        transforms::update(&bind, &influences, &mut world, k);
     }
-    Rig::from_world_tracks(bones, influences, rig.root, &world)
+    let rest = rig.rest.clone();
+    Rig {
+        rest,
+        ..Rig::from_world_tracks(bones, influences, rig.root, &world)
+    }
 }
 
 /// Solves from given initial weights (for example the RigMo network's Gaussian skinning)
@@ -741,7 +783,7 @@ fn refine_from(seq: &Sequence, cfg: &SolverConfig, mut state: State, progress: &
         iteration_limit: limit,
         ..Default::default()
     };
-    finish(seq, state, report, k, diag)
+    finish(seq, cfg, state, report, k, diag)
 }
 
 /// E_RMS at which a fit counts as exact: written positions are float32, whose relative
@@ -817,6 +859,9 @@ const SWAP_LEVEL_STEP: f64 = 3.162_277_660_168_379_5; // √10
 /// factors of 1.5 and 2 gave 0.994× and 1.043× of this one's E_RMS on the shared
 /// sequences, 2 also 1.007× on the larger ones, in 1.28× the time.
 pub const DEFAULT_EXTRAPOLATION: f64 = 1.0;
+
+/// The default [`SolverConfig::rest_iterations`].
+pub const DEFAULT_REST_ITERATIONS: usize = 100;
 
 /// Largest [`SolverConfig::extrapolation`] accepted: beyond it nearly every
 /// extrapolated iteration would be undone.

@@ -31,14 +31,16 @@ fn three_bone_cylinder_is_recovered_for_every_k() {
         if k >= 3 {
             assert!(e < 0.5, "K={k}: E_RMS {e}");
         }
-        // The rig's own deformation must match the solver's error bookkeeping.
+        // The rig's own deformation (from its bind pose) must match the solver's error
+        // bookkeeping, and the bind-pose rounds can only have lowered the alternation's.
         let e_rig = rig_e_rms(&seq, &rig);
+        let alternation = report.e_rms_history.iter().cloned().fold(f64::INFINITY, f64::min);
         assert!(
-            (e_rig - report.e_rms_history.iter().cloned().fold(f64::INFINITY, f64::min)).abs() < 1e-6 * (1.0 + e_rig),
-            "{} vs {:?}",
-            e_rig,
-            report.e_rms_history
+            (e_rig - report.rest_e_rms).abs() < 1e-6 * (1.0 + e_rig),
+            "{e_rig} vs {}",
+            report.rest_e_rms
         );
+        assert!(report.rest_e_rms <= alternation, "{} after {alternation}", report.rest_e_rms);
     }
 }
 
@@ -290,7 +292,10 @@ fn quantize_rig_drops_bones_whose_weights_all_round_to_zero() {
             inf.weights[slot] = 1e-7;
         }
     }
-    let with_faint = Rig::from_world_tracks(bones, influences, rig.root.clone(), &world);
+    let with_faint = Rig {
+        rest: rig.rest.clone(),
+        ..Rig::from_world_tracks(bones, influences, rig.root.clone(), &world)
+    };
     let quantized = quantize_rig(&seq, with_faint, 65535, 2);
     assert_eq!(quantized.bone_count(), k, "the faint bone is gone");
     assert_eq!(quantized.used_bones(), k);

@@ -32,16 +32,16 @@ struct Block {
 /// equations: with x_tj = R_tj p + t_tj, `Σ_t x_tj·x_tl = p·(A p) + p·u + s` for
 /// `A = Σ_t R_tjᵀ R_tl`, `u = Σ_t (R_tjᵀ t_tl + R_tlᵀ t_tj)` and `s = Σ_t t_tj·t_tl`.
 /// Building them costs K²·T once per step instead of T·m² per vertex.
-struct PairMoments {
-    k: usize,
+pub(crate) struct PairMoments {
+    pub(crate) k: usize,
     /// [K, K], row j.
-    a: Vec<DMat3>,
-    u: Vec<DVec3>,
+    pub(crate) a: Vec<DMat3>,
+    pub(crate) u: Vec<DVec3>,
     s: Vec<f64>,
 }
 
 impl PairMoments {
-    fn new(world: &[Rigid], k: usize, frames: usize) -> Self {
+    pub(crate) fn new(world: &[Rigid], k: usize, frames: usize) -> Self {
         let rows: Vec<(Vec<DMat3>, Vec<DVec3>, Vec<f64>)> = (0..k)
             .into_par_iter()
             .map(|j| {
