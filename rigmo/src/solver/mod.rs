@@ -570,16 +570,10 @@ fn finish(seq: &Sequence, cfg: &SolverConfig, mut state: State, mut report: Solv
     report.iterations = state.iterations_done;
     report.e_rms_history = state.history.clone();
     report.bones_reseeded = state.reseeded;
-    let refined = rest::refine(
-        seq,
-        cfg,
-        &mut state.influences,
-        &mut state.world,
-        state.k,
-        state.err,
-        cfg.rest_iterations,
-        diag,
-    );
+    // No iterations asked for means the start's own rig (the network's, for one): its
+    // weights stay as they are, and so does the bind pose.
+    let rounds = if report.iteration_limit == 0 { 0 } else { cfg.rest_iterations };
+    let refined = rest::refine(seq, cfg, &mut state.influences, &mut state.world, state.k, state.err, rounds, diag);
     report.rest_iterations = refined.rounds;
     report.rest_e_rms = crate::metrics::e_rms_from_sum(refined.err, seq.vertices, seq.frame_count, diag);
     let moved = refined

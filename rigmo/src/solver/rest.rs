@@ -152,3 +152,159 @@ pub fn refine(
     }
     best
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::metrics::e_rms_from_sum;
+    use crate::skinning::skin_points_lbs;
+    use crate::solver::synthetic::{bending_cylinder, random_motions};
+
+    /// Two bones per vertex with weights that vary along the cylinder, so that every
+    /// vertex's normal matrix mixes two rotations.
+    fn blended_influences(rest: &[DVec3], k: usize) -> Vec<Influences> {
+        rest.iter()
+            .enumerate()
+            .map(|(i, p)| {
+                let mut inf = Influences::default();
+                let w = 0.2 + 0.6 * (p.x / 3.0).clamp(0.0, 1.0);
+                inf.bones[0] = (i % k) as u32;
+                inf.weights[0] = w;
+                inf.bones[1] = ((i + 1) % k) as u32;
+                inf.weights[1] = 1.0 - w;
+                inf
+            })
+            .collect()
+    }
+
+    #[test]
+    fn the_bind_pose_step_recovers_the_positions_the_motions_were_made_from() {
+        let (truth, _) = bending_cylinder(3, 1);
+        let (k, frames) = (4, 12);
+        let world = random_motions(frames, k, 5);
+        let influences = blended_influences(&truth, k);
+        let cache: Vec<[f32; 3]> = (0..frames)
+            .flat_map(|t| skin_points_lbs(&truth, &influences, &world[t * k..(t + 1) * k]))
+            .map(|p| [p.x as f32, p.y as f32, p.z as f32])
+            .collect();
+        // The rest pose the step starts from is off by up to 0.05 on every axis.
+        let mut rng = crate::network::data::Rng::new(9);
+        let start: Vec<DVec3> = truth.iter().map(|p| *p + 0.05 * rng.unit_vector()).collect();
+        let seq = Sequence::new(&start, &cache).unwrap();
+        let moved = update(&seq, &influences, &world, k);
+        let worst = moved.iter().zip(&truth).map(|(a, b)| (*a - *b).length()).fold(0.0, f64::max);
+        // The cache is float32, so the positions come back to its precision.
+        assert!(worst < 1e-5, "farthest from the truth: {worst}");
+        assert!(moved
+            .iter()
+            .all(|p| p.x as f32 as f64 == p.x && p.y as f32 as f64 == p.y && p.z as f32 as f64 == p.z));
+    }
+
+    #[test]
+    fn refining_the_bind_pose_removes_noise_in_the_first_frame() {
+        // An exactly skinned cylinder whose first frame (the rest pose the solve starts
+        // from) is noisy: with the first frame as the bind pose, every frame inherits the
+        // noise; solved for, the bind pose loses it.
+        let (_, frames) = bending_cylinder(3, 20);
+        let n = frames.len() / 20;
+        let clean: Vec<DVec3> = frames[..n]
+            .iter()
+            .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+            .collect();
+        let mut rng = crate::network::data::Rng::new(2);
+        let noise: Vec<DVec3> = (0..n).map(|_| 0.01 * rng.unit_vector()).collect();
+        let mut cache = frames.clone();
+        for (p, d) in cache[..n].iter_mut().zip(&noise) {
+            *p = [(p[0] as f64 + d.x) as f32, (p[1] as f64 + d.y) as f32, (p[2] as f64 + d.z) as f32];
+        }
+        let first: Vec<DVec3> = cache[..n]
+            .iter()
+            .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
+            .collect();
+        let seq = Sequence::new(&first, &cache).unwrap();
+        let cfg = SolverConfig {
+            bones: 3,
+            iterations: super::super::Iterations::Fixed(30),
+            rest_iterations: 0,
+            ..Default::default()
+        };
+        let (rig, report) = super::super::solve(&seq, &cfg, &mut |_| {}).unwrap();
+        let before = report.e_rms_history.iter().cloned().fold(f64::INFINITY, f64::min);
+        let mut influences = rig.influences.clone();
+        let k = rig.bone_count();
+        let mut world: Vec<Rigid> = (0..seq.frame_count).flat_map(|t| rig.bone_transforms(t)).collect();
+        let err = transforms::total_error(&seq, &influences, &world, k);
+        let diag = seq.diagonal();
+        let refined = refine(&seq, &cfg, &mut influences, &mut world, k, err, 50, diag);
+        let after = e_rms_from_sum(refined.err, n, seq.frame_count, diag);
+        assert!(refined.rounds > 0);
+        assert!(after < 0.5 * before, "E_RMS {before} with the first frame, {after} refined");
+        // The bookkeeping is the rig's: the refined bind pose deformed by the kept rig.
+        let recon: f64 = (0..seq.frame_count)
+            .map(|t| {
+                let skinned = skin_points_lbs(&refined.rest, &influences, &world[t * k..(t + 1) * k]);
+                (0..n).map(|i| (skinned[i] - seq.pos(t, i)).length_squared()).sum::<f64>()
+            })
+            .sum();
+        assert!(
+            (recon - refined.err).abs() <= 1e-9 * (1.0 + recon),
+            "{recon} against {}",
+            refined.err
+        );
+        // The noise is what moved: the bind pose ends nearer the clean first frame.
+        let off = |rest: &[DVec3]| rest.iter().zip(&clean).map(|(a, b)| (*a - *b).length_squared()).sum::<f64>();
+        println!(
+            "E_RMS {before} -> {after}; off the clean first frame {} -> {}",
+            off(&first),
+            off(&refined.rest)
+        );
+        assert!(
+            off(&refined.rest) < 0.5 * off(&first),
+            "{} against {}",
+            off(&refined.rest),
+            off(&first)
+        );
+    }
+
+    #[test]
+    fn an_exact_fit_is_left_as_it_is() {
+        let (truth, _) = bending_cylinder(2, 1);
+        let (k, frames) = (3, 6);
+        let world = random_motions(frames, k, 1);
+        let influences = blended_influences(&truth, k);
+        let cache: Vec<[f32; 3]> = (0..frames)
+            .flat_map(|t| skin_points_lbs(&truth, &influences, &world[t * k..(t + 1) * k]))
+            .map(|p| [p.x as f32, p.y as f32, p.z as f32])
+            .collect();
+        let seq = Sequence::new(&truth, &cache).unwrap();
+        let (mut inf, mut wor) = (influences.clone(), world.clone());
+        let err = transforms::total_error(&seq, &inf, &wor, k);
+        let refined = refine(&seq, &SolverConfig::default(), &mut inf, &mut wor, k, err, 10, seq.diagonal());
+        assert_eq!(refined.rounds, 0);
+        assert_eq!(refined.rest, truth);
+        assert_eq!((inf, wor), (influences, world));
+    }
+
+    #[test]
+    fn a_solve_of_no_iterations_keeps_the_first_frame_as_the_bind_pose() {
+        let (rest, frames) = bending_cylinder(3, 10);
+        let seq = Sequence::new(&rest, &frames).unwrap();
+        let solve = |iterations: usize, rest_iterations: usize| {
+            let cfg = SolverConfig {
+                bones: 2,
+                iterations: super::super::Iterations::Fixed(iterations),
+                rest_iterations,
+                ..Default::default()
+            };
+            super::super::solve(&seq, &cfg, &mut |_| {}).unwrap()
+        };
+        let (rig, report) = solve(0, 20);
+        assert_eq!((rig.rest, report.rest_iterations, report.rest_moved), (None, 0, 0.0));
+        let (rig, report) = solve(5, 0);
+        assert_eq!((rig.rest, report.rest_iterations), (None, 0));
+        let (rig, report) = solve(5, 20);
+        assert!(report.rest_iterations > 0 && report.rest_moved > 0.0, "{report:?}");
+        assert!(rig.rest.is_some());
+        assert!(report.rest_e_rms < *report.e_rms_history.last().unwrap());
+    }
+}

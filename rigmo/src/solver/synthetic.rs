@@ -3,6 +3,21 @@
 use crate::math::Rigid;
 use glam::{DQuat, DVec3};
 
+/// Rigid motions [T, K] unrelated to any mesh's: rotations of up to 0.6 rad about random
+/// axes and translations of 0.3, the same for the same seed.
+#[cfg(test)]
+pub(crate) fn random_motions(frames: usize, k: usize, seed: u64) -> Vec<Rigid> {
+    let mut rng = crate::network::data::Rng::new(seed);
+    (0..frames * k)
+        .map(|_| {
+            Rigid::from_quat_trans(
+                DQuat::from_axis_angle(rng.unit_vector(), rng.range(0.0, 0.6)),
+                0.3 * rng.unit_vector(),
+            )
+        })
+        .collect()
+}
+
 /// A bending cylinder along x driven by `bones` segments with smooth two-bone weights,
 /// animated by angles that differ per segment: the case where Dem Bones collapsed to 1 bone.
 pub fn bending_cylinder(bones: usize, frames: usize) -> (Vec<DVec3>, Vec<[f32; 3]>) {

@@ -366,20 +366,8 @@ fn subset_error(s: &Scratch, m: usize, c: f64, subset: &[usize], w: &[f64]) -> f
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::solver::synthetic::random_motions;
     use glam::DQuat;
-
-    /// Rigid motions [T, K] unrelated to any mesh's.
-    fn random_motions(frames: usize, k: usize, seed: u64) -> Vec<Rigid> {
-        let mut rng = crate::network::data::Rng::new(seed);
-        (0..frames * k)
-            .map(|_| {
-                Rigid::from_quat_trans(
-                    DQuat::from_axis_angle(rng.unit_vector(), rng.range(0.0, 0.6)),
-                    0.3 * rng.unit_vector(),
-                )
-            })
-            .collect()
-    }
 
     /// Vertex `i`'s normal equations over `bones`, written out: G_jl = Σ_t x_j·x_l and
     /// h_j = Σ_t x_j·v.
