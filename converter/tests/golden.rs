@@ -224,3 +224,51 @@ fn the_network_rig_is_what_its_file_carries() -> anyhow::Result<()> {
     }
     Ok(())
 }
+
+#[test]
+fn the_file_stores_the_bind_pose_the_rig_was_fitted_to() -> anyhow::Result<()> {
+    let dir = golden_dir().join("flag_md2");
+    let mesh = read_input(
+        &dir.join("anim.pc2"),
+        &ReadOptions {
+            fps: Some(10.0),
+            ..Default::default()
+        },
+    )?;
+    let run = |rest_iterations: usize| {
+        let opts = ConvertOptions {
+            solver: rigmo::SolverConfig {
+                bones: 16,
+                rest_iterations,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        convert(&mesh, &opts, &mut |_| {})
+    };
+    let positions = |glb: &[u8]| -> anyhow::Result<Vec<[f32; 3]>> {
+        let g = gltf::Gltf::from_slice_without_validation(glb)?;
+        let buffers = gltf::import_buffers(&g.document, None, g.blob.clone())?;
+        let prim = g.document.meshes().next().expect("a mesh").primitives().next().expect("a primitive");
+        common::read_positions_any(&prim, &buffers)
+    };
+    let as_f32 = |rest: &[glam::DVec3]| -> Vec<[f32; 3]> { rest.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect() };
+    // With no bind-pose rounds the file's mesh is the input's first frame, bit for bit.
+    let kept = run(0)?;
+    assert_eq!((kept.solve.rest_iterations, kept.solve.rest_moved), (0, 0.0));
+    let glb = write_glb(&mesh, &kept.rest, &kept.rig, &GltfOptions::default());
+    assert_eq!(positions(&glb)?, mesh.rest());
+    // With them, it is the bind pose the rig was fitted to, and the file plays back at the
+    // error convert measured, which is below the first frame's.
+    let moved = run(100)?;
+    assert!(moved.solve.rest_iterations > 0 && moved.solve.rest_moved > 0.0, "{:?}", moved.solve);
+    let glb = write_glb(&mesh, &moved.rest, &moved.rig, &GltfOptions::default());
+    let stored = positions(&glb)?;
+    assert_eq!(stored, as_f32(&moved.rest));
+    assert_ne!(stored, mesh.rest());
+    let e = e_rms(&mesh.frames, mesh.vertices, &evaluate_glb(&glb)?);
+    println!("E_RMS {:.5} with the first frame, {:.5} refined (file {e:.5})", kept.metrics.e_rms, moved.metrics.e_rms);
+    assert!((e - moved.metrics.e_rms).abs() < 1e-4 + 1e-3 * e, "file {e} vs rig {}", moved.metrics.e_rms);
+    assert!(moved.metrics.e_rms < kept.metrics.e_rms, "{} against {}", moved.metrics.e_rms, kept.metrics.e_rms);
+    Ok(())
+}
