@@ -946,6 +946,11 @@ fn run_convert(args: ConvertArgs) -> Result<i32, ConvertError> {
             bar.set_position(iteration as u64);
             bar.set_message(format!("solving on {vertices} vertices, E_RMS {e_rms:.4}"));
         }
+        Progress::BindPose { round, of, e_rms } => {
+            bar.set_length(of as u64);
+            bar.set_position(round as u64);
+            bar.set_message(format!("bind pose, E_RMS {e_rms:.4}"));
+        }
     };
     let result = convert_asset(
         &args.input.input,

@@ -249,7 +249,14 @@ fn the_file_stores_the_bind_pose_the_rig_was_fitted_to() -> anyhow::Result<()> {
     let positions = |glb: &[u8]| -> anyhow::Result<Vec<[f32; 3]>> {
         let g = gltf::Gltf::from_slice_without_validation(glb)?;
         let buffers = gltf::import_buffers(&g.document, None, g.blob.clone())?;
-        let prim = g.document.meshes().next().expect("a mesh").primitives().next().expect("a primitive");
+        let prim = g
+            .document
+            .meshes()
+            .next()
+            .expect("a mesh")
+            .primitives()
+            .next()
+            .expect("a primitive");
         common::read_positions_any(&prim, &buffers)
     };
     let as_f32 = |rest: &[glam::DVec3]| -> Vec<[f32; 3]> { rest.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect() };
@@ -267,8 +274,20 @@ fn the_file_stores_the_bind_pose_the_rig_was_fitted_to() -> anyhow::Result<()> {
     assert_eq!(stored, as_f32(&moved.rest));
     assert_ne!(stored, mesh.rest());
     let e = e_rms(&mesh.frames, mesh.vertices, &evaluate_glb(&glb)?);
-    println!("E_RMS {:.5} with the first frame, {:.5} refined (file {e:.5})", kept.metrics.e_rms, moved.metrics.e_rms);
-    assert!((e - moved.metrics.e_rms).abs() < 1e-4 + 1e-3 * e, "file {e} vs rig {}", moved.metrics.e_rms);
-    assert!(moved.metrics.e_rms < kept.metrics.e_rms, "{} against {}", moved.metrics.e_rms, kept.metrics.e_rms);
+    println!(
+        "E_RMS {:.5} with the first frame, {:.5} refined (file {e:.5})",
+        kept.metrics.e_rms, moved.metrics.e_rms
+    );
+    assert!(
+        (e - moved.metrics.e_rms).abs() < 1e-4 + 1e-3 * e,
+        "file {e} vs rig {}",
+        moved.metrics.e_rms
+    );
+    assert!(
+        moved.metrics.e_rms < kept.metrics.e_rms,
+        "{} against {}",
+        moved.metrics.e_rms,
+        kept.metrics.e_rms
+    );
     Ok(())
 }

@@ -292,6 +292,13 @@ pub enum Progress {
         e_rms: f64,
         vertices: usize,
     },
+    /// A bind-pose round after the alternation ([`rest::refine`]), counting from 1 to at
+    /// most `of`.
+    BindPose {
+        round: usize,
+        of: usize,
+        e_rms: f64,
+    },
 }
 
 /// Borrowed view of a sequence: rest positions and frames as stored by the converter.
@@ -405,7 +412,7 @@ pub fn solve_with_proposal(
             set_aside_iterations: state.set_aside.1,
             ..report
         };
-        return Ok(finish(seq, cfg, state, report, k_req, diag));
+        return Ok(finish(seq, cfg, state, report, k_req, diag, progress));
     };
     // 1-2 on a subsample, then 2 again on the full mesh from its rig.
     let sub = coarse::subsample(seq, size);
@@ -432,7 +439,7 @@ pub fn solve_with_proposal(
     let mut state = State::start(seq, influences, coarse_state.world, coarse_state.k, diag);
     state.reseeded = coarse_state.reseeded;
     alternate(seq, cfg, &mut state, limit, true, diag, progress);
-    Ok(finish(seq, cfg, state, report, k_req, diag))
+    Ok(finish(seq, cfg, state, report, k_req, diag, progress))
 }
 
 /// Steps 1-2 of a solve: the starts, their pilots and halving, and the alternation of the
@@ -564,16 +571,35 @@ fn successive_halving(
     }
 }
 
-/// 3. Drops bones without weight, describes each kept bone as a Gaussian, factors out the
-/// root track, and completes the report.
-fn finish(seq: &Sequence, cfg: &SolverConfig, mut state: State, mut report: SolveReport, k_req: usize, diag: f64) -> (Rig, SolveReport) {
+/// 3-4. The bind-pose rounds ([`rest::refine`]), then drops bones without weight,
+/// describes each kept bone as a Gaussian, factors out the root track, and completes the
+/// report.
+fn finish(
+    seq: &Sequence,
+    cfg: &SolverConfig,
+    mut state: State,
+    mut report: SolveReport,
+    k_req: usize,
+    diag: f64,
+    progress: &mut dyn FnMut(Progress),
+) -> (Rig, SolveReport) {
     report.iterations = state.iterations_done;
     report.e_rms_history = state.history.clone();
     report.bones_reseeded = state.reseeded;
     // No iterations asked for means the start's own rig (the network's, for one): its
     // weights stay as they are, and so does the bind pose.
     let rounds = if report.iteration_limit == 0 { 0 } else { cfg.rest_iterations };
-    let refined = rest::refine(seq, cfg, &mut state.influences, &mut state.world, state.k, state.err, rounds, diag);
+    let refined = rest::refine(
+        seq,
+        cfg,
+        &mut state.influences,
+        &mut state.world,
+        state.k,
+        state.err,
+        rounds,
+        diag,
+        progress,
+    );
     report.rest_iterations = refined.rounds;
     report.rest_e_rms = crate::metrics::e_rms_from_sum(refined.err, seq.vertices, seq.frame_count, diag);
     let moved = refined
@@ -777,7 +803,7 @@ fn refine_from(seq: &Sequence, cfg: &SolverConfig, mut state: State, progress: &
         iteration_limit: limit,
         ..Default::default()
     };
-    finish(seq, cfg, state, report, k, diag)
+    finish(seq, cfg, state, report, k, diag, progress)
 }
 
 /// E_RMS at which a fit counts as exact: written positions are float32, whose relative

@@ -106,6 +106,7 @@ pub struct Refined {
 /// rig kept guards against). `influences` and `world` are updated to the best rig, whose
 /// error `err` was when it started. An exact fit (E_RMS under the solver's exactness level
 /// against `diag`) is left as it is.
+#[allow(clippy::too_many_arguments)]
 pub fn refine(
     seq: &Sequence,
     cfg: &SolverConfig,
@@ -115,6 +116,7 @@ pub fn refine(
     err: f64,
     rounds: usize,
     diag: f64,
+    progress: &mut dyn FnMut(super::Progress),
 ) -> Refined {
     let mut best = Refined {
         rest: seq.rest.to_vec(),
@@ -141,6 +143,11 @@ pub fn refine(
             world.clone_from(&wor);
         }
         best.rounds = done;
+        progress(super::Progress::BindPose {
+            round: done,
+            of: rounds,
+            e_rms: crate::metrics::e_rms_from_sum(best.err, seq.vertices, seq.frame_count, diag),
+        });
         if gained < cfg.tolerance * best.err {
             stalls += 1;
             if stalls >= cfg.patience.max(1) {
@@ -177,16 +184,25 @@ mod tests {
             .collect()
     }
 
-    #[test]
-    fn the_bind_pose_step_recovers_the_positions_the_motions_were_made_from() {
-        let (truth, _) = bending_cylinder(3, 1);
-        let (k, frames) = (4, 12);
-        let world = random_motions(frames, k, 5);
+    /// A cylinder of `segments` bones' length, exactly skinned (as float32) by
+    /// [`blended_influences`] over `k` random motions for `frames` frames: its rest pose,
+    /// influences, motions [T, K] and cache [T, N].
+    #[allow(clippy::type_complexity)]
+    fn skinned_cylinder(segments: usize, k: usize, frames: usize, seed: u64) -> (Vec<DVec3>, Vec<Influences>, Vec<Rigid>, Vec<[f32; 3]>) {
+        let (truth, _) = bending_cylinder(segments, 1);
+        let world = random_motions(frames, k, seed);
         let influences = blended_influences(&truth, k);
-        let cache: Vec<[f32; 3]> = (0..frames)
+        let cache = (0..frames)
             .flat_map(|t| skin_points_lbs(&truth, &influences, &world[t * k..(t + 1) * k]))
             .map(|p| [p.x as f32, p.y as f32, p.z as f32])
             .collect();
+        (truth, influences, world, cache)
+    }
+
+    #[test]
+    fn the_bind_pose_step_recovers_the_positions_the_motions_were_made_from() {
+        let k = 4;
+        let (truth, influences, world, cache) = skinned_cylinder(3, k, 12, 5);
         // The rest pose the step starts from is off by up to 0.05 on every axis.
         let mut rng = crate::network::data::Rng::new(9);
         let start: Vec<DVec3> = truth.iter().map(|p| *p + 0.05 * rng.unit_vector()).collect();
@@ -235,7 +251,7 @@ mod tests {
         let mut world: Vec<Rigid> = (0..seq.frame_count).flat_map(|t| rig.bone_transforms(t)).collect();
         let err = transforms::total_error(&seq, &influences, &world, k);
         let diag = seq.diagonal();
-        let refined = refine(&seq, &cfg, &mut influences, &mut world, k, err, 50, diag);
+        let refined = refine(&seq, &cfg, &mut influences, &mut world, k, err, 50, diag, &mut |_| {});
         let after = e_rms_from_sum(refined.err, n, seq.frame_count, diag);
         assert!(refined.rounds > 0);
         assert!(after < 0.5 * before, "E_RMS {before} with the first frame, {after} refined");
@@ -268,18 +284,22 @@ mod tests {
 
     #[test]
     fn an_exact_fit_is_left_as_it_is() {
-        let (truth, _) = bending_cylinder(2, 1);
-        let (k, frames) = (3, 6);
-        let world = random_motions(frames, k, 1);
-        let influences = blended_influences(&truth, k);
-        let cache: Vec<[f32; 3]> = (0..frames)
-            .flat_map(|t| skin_points_lbs(&truth, &influences, &world[t * k..(t + 1) * k]))
-            .map(|p| [p.x as f32, p.y as f32, p.z as f32])
-            .collect();
+        let k = 3;
+        let (truth, influences, world, cache) = skinned_cylinder(2, k, 6, 1);
         let seq = Sequence::new(&truth, &cache).unwrap();
         let (mut inf, mut wor) = (influences.clone(), world.clone());
         let err = transforms::total_error(&seq, &inf, &wor, k);
-        let refined = refine(&seq, &SolverConfig::default(), &mut inf, &mut wor, k, err, 10, seq.diagonal());
+        let refined = refine(
+            &seq,
+            &SolverConfig::default(),
+            &mut inf,
+            &mut wor,
+            k,
+            err,
+            10,
+            seq.diagonal(),
+            &mut |_| {},
+        );
         assert_eq!(refined.rounds, 0);
         assert_eq!(refined.rest, truth);
         assert_eq!((inf, wor), (influences, world));
@@ -296,7 +316,17 @@ mod tests {
                 rest_iterations,
                 ..Default::default()
             };
-            super::super::solve(&seq, &cfg, &mut |_| {}).unwrap()
+            let mut rounds_heard = 0;
+            let mut listen = |p: super::super::Progress| {
+                if let super::super::Progress::BindPose { round, of, .. } = p {
+                    rounds_heard += 1;
+                    assert_eq!((round, of), (rounds_heard, rest_iterations));
+                }
+            };
+            let (rig, report) = super::super::solve(&seq, &cfg, &mut listen).unwrap();
+            // Every round is reported to the progress callback.
+            assert_eq!(rounds_heard, report.rest_iterations);
+            (rig, report)
         };
         let (rig, report) = solve(0, 20);
         assert_eq!((rig.rest, report.rest_iterations, report.rest_moved), (None, 0, 0.0));
