@@ -214,7 +214,7 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
     let mut b = Builder::default();
 
     // Mesh: the bind positions the rig was fitted to (float32-exact).
-    let bind: Vec<[f32; 3]> = rest.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect();
+    let bind: Vec<[f32; 3]> = rest.iter().map(|p| vec_f32(*p)).collect();
     let positions: Vec<f32> = bind.iter().flatten().copied().collect();
     // Quantised positions: q = round((p - lo) / step) in 0..=65535, one step for all three
     // axes (see the skin below for why). Read as normalised, u = q / 65535 and

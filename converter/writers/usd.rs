@@ -13,7 +13,7 @@
 //!   `SkelBindingAPI`: jointIndices/jointWeights primvars (vertex interpolation,
 //!   elementSize 4, the glTF file's quantised weights) and an identity geomBindTransform.
 
-use super::gltf::{bone_joint_frames, skin_slots, track, vertex_normals, WeightEncoding};
+use super::gltf::{bone_joint_frames, skin_slots, track, vec_f32, vertex_normals, WeightEncoding};
 use crate::ir::AnimatedMesh;
 use crate::ConvertError;
 use glam::DVec3;
@@ -138,7 +138,7 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &UsdOptions) 
         rest: rest_local,
         translations,
         rotations,
-        points: rest.iter().flat_map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect(),
+        points: rest.iter().flat_map(|p| vec_f32(*p)).collect(),
         normals: vertex_normals(rest, &mesh.triangles).into_iter().flatten().collect(),
         indices: mesh.triangles.iter().flatten().map(|&i| i as i32).collect(),
         joint_indices,

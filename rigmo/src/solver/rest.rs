@@ -126,15 +126,14 @@ pub fn refine(
     let mut rest = best.rest.clone();
     let (mut inf, mut wor) = (influences.clone(), world.clone());
     let mut stalls = 0;
-    let mut done = 0;
-    while done < rounds && crate::metrics::e_rms_from_sum(best.err, seq.vertices, seq.frame_count, diag) > super::EXACT_E_RMS {
+    while best.rounds < rounds && crate::metrics::e_rms_from_sum(best.err, seq.vertices, seq.frame_count, diag) > super::EXACT_E_RMS {
         let now = Sequence { rest: &rest, ..*seq };
         let moved = update(&now, &inf, &wor, k);
         let moved_seq = Sequence { rest: &moved, ..*seq };
         weights::update(&moved_seq, &wor, k, cfg, &mut inf);
         let e = transforms::update(&moved_seq, &inf, &mut wor, k);
         rest = moved;
-        done += 1;
+        best.rounds += 1;
         let gained = best.err - e;
         if e < best.err {
             best.rest.clone_from(&rest);
@@ -142,9 +141,8 @@ pub fn refine(
             influences.clone_from(&inf);
             world.clone_from(&wor);
         }
-        best.rounds = done;
         progress(super::Progress::BindPose {
-            round: done,
+            round: best.rounds,
             of: rounds,
             e_rms: crate::metrics::e_rms_from_sum(best.err, seq.vertices, seq.frame_count, diag),
         });
