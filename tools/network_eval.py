@@ -14,6 +14,9 @@ Markdown tables from rigmo's own reports.
    two final E_RMS (both runs reach it). Each run's E_RMS history gives the iterations it needs to get there, and the solve
    is re-run with exactly that many iterations to time it (initialisation included). The
    ratio is cluster seconds / network seconds: above 1, the network start is faster.
+   This table's runs all have --rest-iterations 0: the history is the alternation's, and
+   the bind-pose rounds that follow it (the same for either start) would lower the final
+   E_RMS below anything the history holds.
 """
 
 import json
@@ -62,11 +65,13 @@ def main():
             final.append(f"| {name} | {c[0]:.4f} | {c[2]:.2f} | {c[3]:.2e} | {a[0]:.4f} | {a[2]:.2f} | {n[0]:.4f} | {n[2]:.2f} | {n[3]:.2e} "
                          f"| {w[0]:.4f} | {w[2]:.2f} | {z[0]:.3f} | {z[3]:.2e} |")
             # The reports round nothing, so the comparison is on the same numbers rigmo printed.
+            no_rounds = ["--rest-iterations", "0"]
+            rc, rn = run(rigmo, s, clu + no_rounds, tmp), run(rigmo, s, net + no_rounds, tmp)
             target = max(rc["metrics"]["e_rms"], rn["metrics"]["e_rms"])
             ic = iterations_to(rc["solver"]["e_rms_history"], target)
             inn = iterations_to(rn["solver"]["e_rms_history"], target)
-            tc = summary(run(rigmo, s, clu + ["--iterations", str(ic)], tmp))[2]
-            tn = summary(run(rigmo, s, net + ["--iterations", str(inn)], tmp))[2]
+            tc = summary(run(rigmo, s, clu + no_rounds + ["--iterations", str(ic)], tmp))[2]
+            tn = summary(run(rigmo, s, net + no_rounds + ["--iterations", str(inn)], tmp))[2]
             same.append(f"| {name} | {target:.4f} | {ic} | {tc:.2f} | {inn} | {tn:.2f} | {tc / max(tn, 1e-9):.2f} |")
     print("| sequence | cluster E_RMS | solve s | CD-L1 | auto E_RMS | solve s | network E_RMS | solve s | CD-L1 "
           "| network-weights E_RMS | solve s | feed-forward (network-weights, 0 iterations) E_RMS | CD-L1 |")
