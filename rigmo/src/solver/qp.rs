@@ -21,6 +21,18 @@ pub enum Start {
 /// only how many active-set iterations reach it.
 pub fn simplex_qp(g: &[f64], h: &[f64], m: usize, w: &mut [f64], start: Start) {
     assert!(m <= MAX_CANDIDATES, "at most {MAX_CANDIDATES} candidates");
+    // The free set's buffers are sized for the problem: zeroing a 32×32 factor for every
+    // 4-bone subset solve was 6% of a conversion. The arithmetic is the same at any size.
+    match m {
+        0..=7 => simplex_qp_sized::<8>(g, h, m, w, start),
+        8..=15 => simplex_qp_sized::<16>(g, h, m, w, start),
+        _ => simplex_qp_sized::<32>(g, h, m, w, start),
+    }
+}
+
+/// [`simplex_qp`] with buffers for up to `S - 1` candidates (one slot more for μ).
+fn simplex_qp_sized<const S: usize>(g: &[f64], h: &[f64], m: usize, w: &mut [f64], start: Start) {
+    debug_assert!(m < S);
     debug_assert!(m > 0 && g.len() >= m * m && h.len() >= m && w.len() >= m);
     let trace: f64 = (0..m).map(|i| g[i * m + i]).sum::<f64>().max(0.0);
     let delta = 1e-12 * trace / m as f64 + 1e-300;
@@ -39,7 +51,7 @@ pub fn simplex_qp(g: &[f64], h: &[f64], m: usize, w: &mut [f64], start: Start) {
         let sum: f64 = w[..m].iter().sum();
         w[..m].iter().all(|v| *v >= 0.0) && (sum - 1.0).abs() < 1e-9
     };
-    let mut factor = FreeSet::new(g, m, delta);
+    let mut factor = FreeSet::<S>::new(g, m, delta);
     if given_is_feasible {
         for k in 0..m {
             if w[k] > 0.0 {
@@ -51,7 +63,7 @@ pub fn simplex_qp(g: &[f64], h: &[f64], m: usize, w: &mut [f64], start: Start) {
         w[best] = 1.0;
         factor.insert(best);
     }
-    let mut z = [0.0f64; 32];
+    let mut z = [0.0f64; S];
     for _ in 0..(4 * m + 8) {
         let f = factor.len;
         if !factor.solve(h, &mut z) {
@@ -93,7 +105,7 @@ pub fn simplex_qp(g: &[f64], h: &[f64], m: usize, w: &mut [f64], start: Start) {
                     }
                 }
             }
-            let mut leaving = [0usize; 32];
+            let mut leaving = [0usize; S];
             let mut left = 0;
             for a in 0..f {
                 let k = factor.members[a];
@@ -128,28 +140,28 @@ pub fn simplex_qp(g: &[f64], h: &[f64], m: usize, w: &mut [f64], start: Start) {
 /// as candidates enter (one row, O(f²)) and rebuilt when some leave. A candidate whose
 /// column is nearly a combination of the others' leaves no usable factor; until the set
 /// changes again the bordered KKT system is then solved directly.
-struct FreeSet<'a> {
+struct FreeSet<'a, const S: usize> {
     g: &'a [f64],
     m: usize,
     delta: f64,
-    members: [usize; 32],
-    contains: [bool; 32],
+    members: [usize; S],
+    contains: [bool; S],
     len: usize,
-    /// [32, 32] row-major, lower triangle: L with L Lᵀ = G_FF + δI, rows in `members` order.
-    l: [f64; 32 * 32],
+    /// [S, S], lower triangle: L with L Lᵀ = G_FF + δI, rows in `members` order.
+    l: [[f64; S]; S],
     factored: bool,
 }
 
-impl<'a> FreeSet<'a> {
+impl<'a, const S: usize> FreeSet<'a, S> {
     fn new(g: &'a [f64], m: usize, delta: f64) -> Self {
         FreeSet {
             g,
             m,
             delta,
-            members: [0; 32],
-            contains: [false; 32],
+            members: [0; S],
+            contains: [false; S],
             len: 0,
-            l: [0.0; 32 * 32],
+            l: [[0.0; S]; S],
             factored: true,
         }
     }
@@ -187,10 +199,10 @@ impl<'a> FreeSet<'a> {
             let kc = self.members[c];
             let mut v = self.g[kr * m + kc];
             for q in 0..c {
-                v -= self.l[r * 32 + q] * self.l[c * 32 + q];
+                v -= self.l[r][q] * self.l[c][q];
             }
-            v /= self.l[c * 32 + c];
-            self.l[r * 32 + c] = v;
+            v /= self.l[c][c];
+            self.l[r][c] = v;
             sq += v * v;
         }
         let diag = self.g[kr * m + kr] + self.delta;
@@ -199,39 +211,39 @@ impl<'a> FreeSet<'a> {
         if !(pivot > 1e-10 * diag) {
             return false;
         }
-        self.l[r * 32 + r] = pivot.sqrt();
+        self.l[r][r] = pivot.sqrt();
         true
     }
 
     /// The KKT system on the free set, `[G_FF + δI, 1; 1ᵀ, 0] [z; μ] = [h_F; 1]`: z into
     /// `out[..f]`, μ into `out[f]`. With the factor, z = a − μ b for a = (G+δI)⁻¹ h_F and
     /// b = (G+δI)⁻¹ 1, and μ makes Σ z = 1.
-    fn solve(&self, h: &[f64], out: &mut [f64; 32]) -> bool {
+    fn solve(&self, h: &[f64], out: &mut [f64; S]) -> bool {
         let f = self.len;
         if !self.factored {
             return solve_equality(self.g, h, self.m, &self.members[..f], self.delta, out);
         }
-        let mut a = [0.0f64; 32];
-        let mut b = [0.0f64; 32];
+        let mut a = [0.0f64; S];
+        let mut b = [0.0f64; S];
         for r in 0..f {
             let (mut sa, mut sb) = (h[self.members[r]], 1.0);
             for c in 0..r {
-                let l = self.l[r * 32 + c];
+                let l = self.l[r][c];
                 sa -= l * a[c];
                 sb -= l * b[c];
             }
-            let d = self.l[r * 32 + r];
+            let d = self.l[r][r];
             a[r] = sa / d;
             b[r] = sb / d;
         }
         for r in (0..f).rev() {
             let (mut sa, mut sb) = (a[r], b[r]);
             for c in (r + 1)..f {
-                let l = self.l[c * 32 + r];
+                let l = self.l[c][r];
                 sa -= l * a[c];
                 sb -= l * b[c];
             }
-            let d = self.l[r * 32 + r];
+            let d = self.l[r][r];
             a[r] = sa / d;
             b[r] = sb / d;
         }
@@ -258,7 +270,7 @@ impl<'a> FreeSet<'a> {
 /// The constraint's row and column are scaled by σ, the mean of G_FF's diagonal, so that
 /// every entry the pivoting compares is a squared length: with plain ones, the pivot
 /// order (and so the rounding) depended on the sequence's units.
-fn solve_equality(g: &[f64], h: &[f64], m: usize, idx: &[usize], delta: f64, out: &mut [f64; 32]) -> bool {
+fn solve_equality(g: &[f64], h: &[f64], m: usize, idx: &[usize], delta: f64, out: &mut [f64]) -> bool {
     let f = idx.len();
     let n = f + 1;
     let mut buffer = [0.0f64; 33 * 34];
