@@ -374,6 +374,22 @@ mod tests {
 
     /// G = AᵀA for m columns of a random [rows, m] matrix, h = Aᵀv: a vertex's normal
     /// equations, as the weight step builds them.
+    #[test]
+    fn the_buffer_size_does_not_change_the_answer() {
+        // simplex_qp picks 8, 16 or 32 slots by m; the largest must give the same bits,
+        // from either start.
+        for m in 1..=MAX_CANDIDATES {
+            let (g, h) = random_problem(m, 500 + m as u64);
+            for start in [Start::Vertex, Start::Given] {
+                let (mut sized, mut full) = (vec![1.0 / m as f64; m], vec![1.0 / m as f64; m]);
+                simplex_qp(&g, &h, m, &mut sized, start);
+                simplex_qp_sized::<32>(&g, &h, m, &mut full, start);
+                assert_eq!(sized, full, "m = {m}, {start:?}");
+                assert!((sized.iter().sum::<f64>() - 1.0).abs() < 1e-9);
+            }
+        }
+    }
+
     fn random_problem(m: usize, seed: u64) -> (Vec<f64>, Vec<f64>) {
         let mut rng = crate::network::data::Rng::new(seed);
         let mut next = move || rng.range(-0.5, 0.5);
