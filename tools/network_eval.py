@@ -64,12 +64,13 @@ def main():
             z = summary(run(rigmo, s, netw + ["--iterations", "0"], tmp))
             final.append(f"| {name} | {c[0]:.4f} | {c[2]:.2f} | {c[3]:.2e} | {a[0]:.4f} | {a[2]:.2f} | {n[0]:.4f} | {n[2]:.2f} | {n[3]:.2e} "
                          f"| {w[0]:.4f} | {w[2]:.2f} | {z[0]:.3f} | {z[3]:.2e} |")
-            # The reports round nothing, so the comparison is on the same numbers rigmo printed.
+            # Without the bind-pose rounds, so that the history ends at the final error.
             no_rounds = ["--rest-iterations", "0"]
-            rc, rn = run(rigmo, s, clu + no_rounds, tmp), run(rigmo, s, net + no_rounds, tmp)
-            target = max(rc["metrics"]["e_rms"], rn["metrics"]["e_rms"])
-            ic = iterations_to(rc["solver"]["e_rms_history"], target)
-            inn = iterations_to(rn["solver"]["e_rms_history"], target)
+            hc, hn = run(rigmo, s, clu + no_rounds, tmp), run(rigmo, s, net + no_rounds, tmp)
+            # The reports round nothing, so the comparison is on the same numbers rigmo printed.
+            target = max(hc["metrics"]["e_rms"], hn["metrics"]["e_rms"])
+            ic = iterations_to(hc["solver"]["e_rms_history"], target)
+            inn = iterations_to(hn["solver"]["e_rms_history"], target)
             tc = summary(run(rigmo, s, clu + no_rounds + ["--iterations", str(ic)], tmp))[2]
             tn = summary(run(rigmo, s, net + no_rounds + ["--iterations", str(inn)], tmp))[2]
             same.append(f"| {name} | {target:.4f} | {ic} | {tc:.2f} | {inn} | {tn:.2f} | {tc / max(tn, 1e-9):.2f} |")

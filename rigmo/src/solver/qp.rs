@@ -22,7 +22,8 @@ pub enum Start {
 pub fn simplex_qp(g: &[f64], h: &[f64], m: usize, w: &mut [f64], start: Start) {
     assert!(m <= MAX_CANDIDATES, "at most {MAX_CANDIDATES} candidates");
     // The free set's buffers are sized for the problem: zeroing a 32×32 factor for every
-    // 4-bone subset solve was 6% of a conversion. The arithmetic is the same at any size.
+    // 4-bone subset solve was 6% of the time of converting fox_walk. The arithmetic is the
+    // same at any size.
     match m {
         0..=7 => simplex_qp_sized::<8>(g, h, m, w, start),
         8..=15 => simplex_qp_sized::<16>(g, h, m, w, start),
@@ -32,8 +33,7 @@ pub fn simplex_qp(g: &[f64], h: &[f64], m: usize, w: &mut [f64], start: Start) {
 
 /// [`simplex_qp`] with buffers for up to `S - 1` candidates (one slot more for μ).
 fn simplex_qp_sized<const S: usize>(g: &[f64], h: &[f64], m: usize, w: &mut [f64], start: Start) {
-    debug_assert!(m < S);
-    debug_assert!(m > 0 && g.len() >= m * m && h.len() >= m && w.len() >= m);
+    debug_assert!(m > 0 && m < S && g.len() >= m * m && h.len() >= m && w.len() >= m);
     let trace: f64 = (0..m).map(|i| g[i * m + i]).sum::<f64>().max(0.0);
     let delta = 1e-12 * trace / m as f64 + 1e-300;
     let tol = 1e-13 * trace / m as f64;
