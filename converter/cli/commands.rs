@@ -189,6 +189,9 @@ pub struct SettingsArgs {
     /// After the alternation, rounds of moving each vertex's bind position to where its skinned trajectory best follows the input, then weight and transform steps, until a round gains less than --tolerance --patience times. The file's mesh is then that bind pose, not the first frame (the report's solver.rest.moved says how far it moved). 0 keeps the first frame as the bind pose. [default: 100]
     #[arg(long, value_name = "N")]
     pub rest_iterations: Option<usize>,
+    /// Each bind-pose round first carries the tracks up to this many times their last round's step further, as --extrapolation does for the alternation; a round that ends worse is undone. Lower error, but the bind pose moves further from the first frame: against 0 on 10 shared sequences, E_RMS 0.95× in geometric mean for 1.05× the time, with the bind positions moved up to 1.5% of the diagonal instead of 0.25% (README). 0 keeps the rounds plain. [default: 0]
+    #[arg(long, value_name = "FACTOR")]
+    pub rest_extrapolation: Option<f64>,
     /// Skin weight encoding (normalised integers in glTF; USD gets the same values). [default: u16]
     #[arg(long, value_enum)]
     pub weights: Option<WeightsArg>,
@@ -242,6 +245,7 @@ impl SettingsArgs {
         take!(coarse_vertices, s.solver.coarse_vertices);
         take!(extrapolation, s.solver.extrapolation);
         take!(rest_iterations, s.solver.rest_iterations);
+        take!(rest_extrapolation, s.solver.rest_extrapolation);
         take!(formats, s.formats);
         if let Some(w) = self.weights {
             s.weights = match w {

@@ -62,6 +62,9 @@ pub struct SolverConfig {
     /// Most rounds of bind-pose, weight and transform steps after the alternation
     /// ([`rest::refine`]); 0 keeps the first frame as the bind pose.
     pub rest_iterations: usize,
+    /// Largest factor by which each bind-pose round first carries the tracks along their
+    /// last round's step ([`rest::refine`]); 0, the default, keeps the rounds plain.
+    pub rest_extrapolation: f64,
 }
 
 impl Default for SolverConfig {
@@ -84,6 +87,7 @@ impl Default for SolverConfig {
             coarse_vertices: coarse::DEFAULT_COARSE_VERTICES,
             extrapolation: DEFAULT_EXTRAPOLATION,
             rest_iterations: DEFAULT_REST_ITERATIONS,
+            rest_extrapolation: 0.0,
         }
     }
 }
@@ -1171,6 +1175,12 @@ fn validate(cfg: &SolverConfig) -> Result<(), RigError> {
     if !(0.0..=MAX_EXTRAPOLATION).contains(&cfg.extrapolation) {
         return Err(RigError::InvalidOption {
             name: "extrapolation",
+            reason: format!("must be 0..={MAX_EXTRAPOLATION}"),
+        });
+    }
+    if !(0.0..=MAX_EXTRAPOLATION).contains(&cfg.rest_extrapolation) {
+        return Err(RigError::InvalidOption {
+            name: "rest_extrapolation",
             reason: format!("must be 0..={MAX_EXTRAPOLATION}"),
         });
     }

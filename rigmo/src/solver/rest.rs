@@ -106,6 +106,13 @@ pub struct Refined {
 /// rig kept guards against). `influences` and `world` are updated to the best rig, whose
 /// error `err` was when it started. An exact fit (E_RMS under the solver's exactness level
 /// against `diag`) is left as it is.
+///
+/// With `cfg.rest_extrapolation` above 0, each round first carries the tracks along their
+/// last round's step, as the alternation's [`super::Momentum`] does; a round that ends
+/// worse than it started is undone (bind pose, weights and tracks) and is no stall. The
+/// bind pose this reaches fits better but lies further from the first frame: linear blend
+/// skinning lets a bone's motion move into its vertices' bind positions at little cost,
+/// and the carried steps walk that way (measured in the README's `--rest-extrapolation`).
 #[allow(clippy::too_many_arguments)]
 pub fn refine(
     seq: &Sequence,
@@ -125,14 +132,32 @@ pub fn refine(
     };
     let mut rest = best.rest.clone();
     let (mut inf, mut wor) = (influences.clone(), world.clone());
+    let mut momentum = super::Momentum::new(cfg.rest_extrapolation);
+    // Σ|v − v̂|² of (rest, inf, wor): what an undone round goes back to.
+    let mut err_now = err;
     let mut stalls = 0;
     while best.rounds < rounds && crate::metrics::e_rms_from_sum(best.err, seq.vertices, seq.frame_count, diag) > super::EXACT_E_RMS {
         let now = Sequence { rest: &rest, ..*seq };
+        let before = momentum.on().then(|| (wor.clone(), inf.clone()));
+        let extrapolated = momentum.extrapolate(&now, &inf, &mut wor, k);
         let moved = update(&now, &inf, &wor, k);
         let moved_seq = Sequence { rest: &moved, ..*seq };
         weights::update(&moved_seq, &wor, k, cfg, &mut inf);
-        let e = transforms::update(&moved_seq, &inf, &mut wor, k);
-        rest = moved;
+        let mut e = transforms::update(&moved_seq, &inf, &mut wor, k);
+        let mut undone = false;
+        match before {
+            Some((world_before, influences_before)) if extrapolated && e > err_now => {
+                momentum.reject();
+                (wor, inf, e) = (world_before, influences_before, err_now);
+                undone = true;
+            }
+            Some((world_before, _)) => {
+                momentum.accept(extrapolated, world_before);
+                rest = moved;
+            }
+            None => rest = moved,
+        }
+        err_now = e;
         best.rounds += 1;
         let gained = best.err - e;
         if e < best.err {
@@ -146,6 +171,10 @@ pub fn refine(
             of: rounds,
             e_rms: crate::metrics::e_rms_from_sum(best.err, seq.vertices, seq.frame_count, diag),
         });
+        // An undone round is not a stall: the next one is a plain step.
+        if undone {
+            continue;
+        }
         if gained < cfg.tolerance * best.err {
             stalls += 1;
             if stalls >= cfg.patience.max(1) {
@@ -214,52 +243,73 @@ mod tests {
             .all(|p| p.x as f32 as f64 == p.x && p.y as f32 as f64 == p.y && p.z as f32 as f64 == p.z));
     }
 
-    #[test]
-    fn refining_the_bind_pose_removes_noise_in_the_first_frame() {
-        // An exactly skinned cylinder whose first frame (the rest pose the solve starts
-        // from) is noisy: with the first frame as the bind pose, every frame inherits the
-        // noise; solved for, the bind pose loses it.
+    /// A bending cylinder whose first frame (the rest pose a solve starts from) carries
+    /// noise of 0.01 per vertex: its clean first frame, its noisy first frame and the cache
+    /// [T, N] that starts with it.
+    #[allow(clippy::type_complexity)]
+    fn noisy_cylinder() -> (Vec<DVec3>, Vec<DVec3>, Vec<[f32; 3]>) {
         let (_, frames) = bending_cylinder(3, 20);
         let n = frames.len() / 20;
-        let clean: Vec<DVec3> = frames[..n]
-            .iter()
-            .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
-            .collect();
+        let to_points =
+            |c: &[[f32; 3]]| -> Vec<DVec3> { c[..n].iter().map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64)).collect() };
+        let clean = to_points(&frames);
         let mut rng = crate::network::data::Rng::new(2);
         let noise: Vec<DVec3> = (0..n).map(|_| 0.01 * rng.unit_vector()).collect();
         let mut cache = frames.clone();
         for (p, d) in cache[..n].iter_mut().zip(&noise) {
             *p = [(p[0] as f64 + d.x) as f32, (p[1] as f64 + d.y) as f32, (p[2] as f64 + d.z) as f32];
         }
-        let first: Vec<DVec3> = cache[..n]
-            .iter()
-            .map(|p| DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64))
-            .collect();
-        let seq = Sequence::new(&first, &cache).unwrap();
-        let cfg = SolverConfig {
+        (clean, to_points(&cache), cache)
+    }
+
+    /// The 3-bone rig a 30-iteration solve of `seq` finds with the first frame as the bind
+    /// pose: its influences, tracks [T, K], K, Σ|v − v̂|² and best E_RMS.
+    fn solved_with_the_first_frame(seq: &Sequence, cfg: &SolverConfig) -> (Vec<Influences>, Vec<Rigid>, usize, f64, f64) {
+        let (rig, report) = super::super::solve(seq, cfg, &mut |_| {}).unwrap();
+        let before = report.e_rms_history.iter().cloned().fold(f64::INFINITY, f64::min);
+        let k = rig.bone_count();
+        let world: Vec<Rigid> = (0..seq.frame_count).flat_map(|t| rig.bone_transforms(t)).collect();
+        let err = transforms::total_error(seq, &rig.influences, &world, k);
+        (rig.influences, world, k, err, before)
+    }
+
+    fn cylinder_config() -> SolverConfig {
+        SolverConfig {
             bones: 3,
             iterations: super::super::Iterations::Fixed(30),
             rest_iterations: 0,
             ..Default::default()
-        };
-        let (rig, report) = super::super::solve(&seq, &cfg, &mut |_| {}).unwrap();
-        let before = report.e_rms_history.iter().cloned().fold(f64::INFINITY, f64::min);
-        let mut influences = rig.influences.clone();
-        let k = rig.bone_count();
-        let mut world: Vec<Rigid> = (0..seq.frame_count).flat_map(|t| rig.bone_transforms(t)).collect();
-        let err = transforms::total_error(&seq, &influences, &world, k);
+        }
+    }
+
+    /// Σ|v − v̂|² of `rest` deformed by the rig, computed afresh.
+    fn reconstruction_error(seq: &Sequence, rest: &[DVec3], influences: &[Influences], world: &[Rigid], k: usize) -> f64 {
+        (0..seq.frame_count)
+            .map(|t| {
+                let skinned = skin_points_lbs(rest, influences, &world[t * k..(t + 1) * k]);
+                (0..seq.vertices)
+                    .map(|i| (skinned[i] - seq.pos(t, i)).length_squared())
+                    .sum::<f64>()
+            })
+            .sum()
+    }
+
+    #[test]
+    fn refining_the_bind_pose_removes_noise_in_the_first_frame() {
+        // With the first frame as the bind pose, every frame inherits its noise; solved
+        // for, the bind pose loses it.
+        let (clean, first, cache) = noisy_cylinder();
+        let n = first.len();
+        let seq = Sequence::new(&first, &cache).unwrap();
+        let cfg = cylinder_config();
+        let (mut influences, mut world, k, err, before) = solved_with_the_first_frame(&seq, &cfg);
         let diag = seq.diagonal();
         let refined = refine(&seq, &cfg, &mut influences, &mut world, k, err, 50, diag, &mut |_| {});
         let after = e_rms_from_sum(refined.err, n, seq.frame_count, diag);
         assert!(refined.rounds > 0);
         assert!(after < 0.5 * before, "E_RMS {before} with the first frame, {after} refined");
         // The bookkeeping is the rig's: the refined bind pose deformed by the kept rig.
-        let recon: f64 = (0..seq.frame_count)
-            .map(|t| {
-                let skinned = skin_points_lbs(&refined.rest, &influences, &world[t * k..(t + 1) * k]);
-                (0..n).map(|i| (skinned[i] - seq.pos(t, i)).length_squared()).sum::<f64>()
-            })
-            .sum();
+        let recon = reconstruction_error(&seq, &refined.rest, &influences, &world, k);
         assert!(
             (recon - refined.err).abs() <= 1e-9 * (1.0 + recon),
             "{recon} against {}",
@@ -278,6 +328,42 @@ mod tests {
             off(&refined.rest),
             off(&first)
         );
+    }
+
+    #[test]
+    fn extrapolated_rounds_fit_closer_and_keep_the_books() {
+        let (_, first, cache) = noisy_cylinder();
+        let seq = Sequence::new(&first, &cache).unwrap();
+        let plain = cylinder_config();
+        let carried = SolverConfig {
+            rest_extrapolation: 1.0,
+            ..plain.clone()
+        };
+        let (influences, world, k, err, _) = solved_with_the_first_frame(&seq, &plain);
+        let diag = seq.diagonal();
+        let run = |cfg: &SolverConfig| {
+            let (mut inf, mut wor) = (influences.clone(), world.clone());
+            let mut heard = 0;
+            let refined = refine(&seq, cfg, &mut inf, &mut wor, k, err, 50, diag, &mut |p| {
+                if let super::super::Progress::BindPose { .. } = p {
+                    heard += 1;
+                }
+            });
+            assert_eq!(heard, refined.rounds, "every round, undone or not, is reported");
+            let recon = reconstruction_error(&seq, &refined.rest, &inf, &wor, k);
+            assert!(
+                (recon - refined.err).abs() <= 1e-9 * (1.0 + recon),
+                "{recon} against {}",
+                refined.err
+            );
+            refined
+        };
+        let (a, b) = (run(&plain), run(&carried));
+        assert!(b.rounds > 0);
+        assert!(b.err < a.err, "extrapolated {} against plain {}", b.err, a.err);
+        // The same rig before the rounds, so the alternation is no part of the difference.
+        let (_, _, _, err_again, _) = solved_with_the_first_frame(&seq, &carried);
+        assert_eq!(err_again, err);
     }
 
     #[test]

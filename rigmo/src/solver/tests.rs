@@ -881,16 +881,15 @@ fn an_extrapolation_outside_its_range_is_refused() {
     let (rest, frames) = bending_cylinder(2, 4);
     let seq = Sequence::new(&rest, &frames).unwrap();
     for bad in [-0.5, f64::NAN, MAX_EXTRAPOLATION + 1.0] {
-        let cfg = SolverConfig {
-            extrapolation: bad,
-            ..Default::default()
-        };
-        assert!(
-            matches!(
-                solve(&seq, &cfg, &mut quiet),
-                Err(RigError::InvalidOption { name: "extrapolation", .. })
-            ),
-            "{bad}"
-        );
+        for name in ["extrapolation", "rest_extrapolation"] {
+            let mut cfg = SolverConfig::default();
+            *(if name == "extrapolation" {
+                &mut cfg.extrapolation
+            } else {
+                &mut cfg.rest_extrapolation
+            }) = bad;
+            let refused = matches!(solve(&seq, &cfg, &mut quiet), Err(RigError::InvalidOption { name: n, .. }) if n == name);
+            assert!(refused, "{name} = {bad}");
+        }
     }
 }

@@ -283,7 +283,6 @@ fn frame_error(seq: &Sequence, influences: &[Influences], frame: &[Rigid], t: us
         .sum()
 }
 
-/// Σ_t |v_ti − v̂_ti|² per vertex: [N].
 /// The tracks `now` carried `alpha` times further along their step from `last` (both
 /// [T, K]), each bone about its weighted rest centroid ([`crate::math::extrapolate_rigid`]).
 pub fn extrapolate(rest: &[DVec3], influences: &[Influences], last: &[Rigid], now: &[Rigid], k: usize, alpha: f64) -> Vec<Rigid> {
@@ -295,6 +294,7 @@ pub fn extrapolate(rest: &[DVec3], influences: &[Influences], last: &[Rigid], no
         .collect()
 }
 
+/// Σ_t |v_ti − v̂_ti|² per vertex: [N].
 pub fn vertex_errors(seq: &Sequence, influences: &[Influences], world: &[Rigid], k: usize) -> Vec<f64> {
     (0..seq.vertices)
         .into_par_iter()
