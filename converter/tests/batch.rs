@@ -256,13 +256,29 @@ fn config_files_set_defaults_flags_override_and_print_shows_them() {
         "formats = [\"glb\", \"usda\"]\nweights = \"u8\"\n[solver]\nbones = 12\nrestarts = 2\n",
     )
     .unwrap();
-    let o = run(&d, &["config", "--print", "--config", "preset.toml", "--bones", "9"]);
+    let o = run(
+        &d,
+        &[
+            "config",
+            "--print",
+            "--config",
+            "preset.toml",
+            "--bones",
+            "9",
+            "--rest-extrapolation",
+            "0.5",
+        ],
+    );
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let printed: toml::Value = toml::from_str(&String::from_utf8_lossy(&o.stdout)).unwrap();
     let json = serde_json::to_value(&printed).unwrap();
     assert_valid_config(&json);
     assert_eq!(json["solver"]["bones"], 9, "the flag wins over the file");
     assert_eq!(json["solver"]["restarts"], 2, "the file wins over the default");
+    assert_eq!(
+        json["solver"]["rest_extrapolation"], 0.5,
+        "a flag the default leaves at 0 reaches the solver's settings"
+    );
     assert_eq!(json["weights"], "u8");
     // The schema itself accepts a JSON preset and rejects a typo.
     assert_valid_config(&serde_json::json!({"solver": {"bones": 4}, "formats": ["usdz"]}));

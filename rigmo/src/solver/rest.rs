@@ -262,8 +262,8 @@ mod tests {
         (clean, to_points(&cache), cache)
     }
 
-    /// The 3-bone rig a 30-iteration solve of `seq` finds with the first frame as the bind
-    /// pose: its influences, tracks [T, K], K, Σ|v − v̂|² and best E_RMS.
+    /// The rig `cfg`'s solve of `seq` finds with the first frame as the bind pose: its
+    /// influences, tracks [T, K], K, Σ|v − v̂|² and best E_RMS.
     fn solved_with_the_first_frame(seq: &Sequence, cfg: &SolverConfig) -> (Vec<Influences>, Vec<Rigid>, usize, f64, f64) {
         let (rig, report) = super::super::solve(seq, cfg, &mut |_| {}).unwrap();
         let before = report.e_rms_history.iter().cloned().fold(f64::INFINITY, f64::min);
