@@ -1172,17 +1172,13 @@ fn validate(cfg: &SolverConfig) -> Result<(), RigError> {
             reason: "must be >= 0".into(),
         });
     }
-    if !(0.0..=MAX_EXTRAPOLATION).contains(&cfg.extrapolation) {
-        return Err(RigError::InvalidOption {
-            name: "extrapolation",
-            reason: format!("must be 0..={MAX_EXTRAPOLATION}"),
-        });
-    }
-    if !(0.0..=MAX_EXTRAPOLATION).contains(&cfg.rest_extrapolation) {
-        return Err(RigError::InvalidOption {
-            name: "rest_extrapolation",
-            reason: format!("must be 0..={MAX_EXTRAPOLATION}"),
-        });
+    for (name, factor) in [("extrapolation", cfg.extrapolation), ("rest_extrapolation", cfg.rest_extrapolation)] {
+        if !(0.0..=MAX_EXTRAPOLATION).contains(&factor) {
+            return Err(RigError::InvalidOption {
+                name,
+                reason: format!("must be 0..={MAX_EXTRAPOLATION}"),
+            });
+        }
     }
     if cfg.candidates + MAX_INFLUENCES > qp::MAX_CANDIDATES {
         return Err(RigError::InvalidOption {

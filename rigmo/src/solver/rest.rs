@@ -138,24 +138,27 @@ pub fn refine(
     let mut stalls = 0;
     while best.rounds < rounds && crate::metrics::e_rms_from_sum(best.err, seq.vertices, seq.frame_count, diag) > super::EXACT_E_RMS {
         let now = Sequence { rest: &rest, ..*seq };
-        let before = momentum.on().then(|| (wor.clone(), inf.clone()));
+        let world_before = momentum.on().then(|| wor.clone());
         let extrapolated = momentum.extrapolate(&now, &inf, &mut wor, k);
+        // What an undone round goes back to (the tracks are in `world_before`).
+        let influences_before = extrapolated.then(|| inf.clone());
         let moved = update(&now, &inf, &wor, k);
         let moved_seq = Sequence { rest: &moved, ..*seq };
         weights::update(&moved_seq, &wor, k, cfg, &mut inf);
         let mut e = transforms::update(&moved_seq, &inf, &mut wor, k);
         let mut undone = false;
-        match before {
-            Some((world_before, influences_before)) if extrapolated && e > err_now => {
+        match (world_before, influences_before) {
+            (Some(world_before), Some(influences_before)) if e > err_now => {
                 momentum.reject();
                 (wor, inf, e) = (world_before, influences_before, err_now);
                 undone = true;
             }
-            Some((world_before, _)) => {
-                momentum.accept(extrapolated, world_before);
+            (world_before, _) => {
+                if let Some(world_before) = world_before {
+                    momentum.accept(extrapolated, world_before);
+                }
                 rest = moved;
             }
-            None => rest = moved,
         }
         err_now = e;
         best.rounds += 1;

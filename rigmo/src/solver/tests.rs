@@ -881,13 +881,13 @@ fn an_extrapolation_outside_its_range_is_refused() {
     let (rest, frames) = bending_cylinder(2, 4);
     let seq = Sequence::new(&rest, &frames).unwrap();
     for bad in [-0.5, f64::NAN, MAX_EXTRAPOLATION + 1.0] {
-        for name in ["extrapolation", "rest_extrapolation"] {
+        let setters: [(&str, fn(&mut SolverConfig, f64)); 2] = [
+            ("extrapolation", |c, v| c.extrapolation = v),
+            ("rest_extrapolation", |c, v| c.rest_extrapolation = v),
+        ];
+        for (name, set) in setters {
             let mut cfg = SolverConfig::default();
-            *(if name == "extrapolation" {
-                &mut cfg.extrapolation
-            } else {
-                &mut cfg.rest_extrapolation
-            }) = bad;
+            set(&mut cfg, bad);
             let refused = matches!(solve(&seq, &cfg, &mut quiet), Err(RigError::InvalidOption { name: n, .. }) if n == name);
             assert!(refused, "{name} = {bad}");
         }
