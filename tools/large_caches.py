@@ -13,6 +13,11 @@ them to compare the coarse-to-fine search with a full-resolution one):
         with smooth Gaussian weights, plus a small non-rigid ripple.
     python3 tools/large_caches.py jelly OUT_DIR [--frames 80]
         A 10,000-vertex UV sphere that squashes, wobbles and hops like a soft body.
+    python3 tools/large_caches.py transform SEQ_DIR OUT_DIR [--scale 1] [--offset 0]
+        The sequence with every position multiplied by SCALE, then moved by OFFSET along
+        every axis, and rounded to float32 again: the same motion with the input's last
+        bits changed, as a re-export in other units changes them (the README's spread of
+        E_RMS across such copies). mesh.obj keeps 9 significant digits.
 
 Every output is deterministic. Only numpy is needed (tools/requirements.txt has it).
 """
@@ -36,17 +41,18 @@ def read_sequence(d):
     return triangles, frames
 
 
-def write_sequence(d, triangles, frames, rest=None, fps=30.0):
+def write_sequence(d, triangles, frames, rest=None, fps=30.0, digits=None):
     """Writes frames [T, N, 3] and triangles [F, 3]; mesh.obj holds `rest` [N, 3] (the
-    first frame where none is given)."""
+    first frame where none is given), with 6 decimals or `digits` significant digits."""
     os.makedirs(d, exist_ok=True)
     t, n, _ = frames.shape
     with open(os.path.join(d, "anim.pc2"), "wb") as f:
         f.write(b"POINTCACHE2\0" + struct.pack("<iiffi", 1, n, 0.0, 1.0, t))
         f.write(frames.astype("<f4").tobytes())
     with open(os.path.join(d, "mesh.obj"), "w") as f:
+        line = "v %.6f %.6f %.6f\n" if digits is None else f"v %.{digits}g %.{digits}g %.{digits}g\n"
         for p in frames[0] if rest is None else rest:
-            f.write("v %.6f %.6f %.6f\n" % tuple(p))
+            f.write(line % tuple(p))
         for a, b, c in triangles + 1:
             f.write(f"f {a} {b} {c}\n")
     with open(os.path.join(d, "meta.json"), "w") as f:
@@ -139,12 +145,23 @@ def main():
     s = sub.add_parser("jelly")
     s.add_argument("out")
     s.add_argument("--frames", type=int, default=80)
+    s = sub.add_parser("transform")
+    s.add_argument("sequence")
+    s.add_argument("out")
+    s.add_argument("--scale", type=float, default=1.0)
+    s.add_argument("--offset", type=float, default=0.0)
     args = ap.parse_args()
     if args.kind == "subdivide":
         triangles, frames = read_sequence(args.sequence)
         for _ in range(args.levels):
             frames, triangles = subdivide(frames, triangles)
         write_sequence(args.out, triangles, frames)
+    elif args.kind == "transform":
+        triangles, frames = read_sequence(args.sequence)
+        # float64 arithmetic on the float32 input; write_sequence rounds to float32 once.
+        frames = frames * args.scale + args.offset
+        fps = json.load(open(os.path.join(args.sequence, "meta.json"))).get("fps", 30.0) if os.path.exists(os.path.join(args.sequence, "meta.json")) else 30.0
+        write_sequence(args.out, triangles, frames, fps=fps, digits=9)
     elif args.kind == "sheet":
         rest, frames, triangles = sheet(args.side, args.frames)
         write_sequence(args.out, triangles, frames, rest)
