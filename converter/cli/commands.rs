@@ -174,7 +174,7 @@ pub struct SettingsArgs {
     /// Iterations below --tolerance that make a stall. [default: 3]
     #[arg(long)]
     pub patience: Option<usize>,
-    /// Seed for the cluster-splitting choice; the same seed gives the same bytes. [default: 0]
+    /// Seed for the cluster-splitting choices; the same seed gives the same bytes. Every seed gives its own clustering starts, and their rigs differ: over seeds 0-3, a shared sequence's worst E_RMS was 1.01-1.15× its best (morphsphere 1.68×), so where one asset matters, try a few and keep the best. [default: 0]
     #[arg(long)]
     pub seed: Option<u64>,
     /// Independent clustering initialisations tried: each runs a short pilot, then the better half runs four times as long, until one is left. If that one's solve ends before --iterations' bound, the starts set aside go on in turn (the last one dropped first) with the rest of the bound, and the best rig is kept. [default: 3]

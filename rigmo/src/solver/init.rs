@@ -65,7 +65,14 @@ pub fn cluster_from(
             if size[c] < 2 || cluster_err[c] <= exact * size[c] as f64 {
                 continue;
             }
-            split(seq, &errors, &mut labels, c as u32, next as u32, seed.wrapping_add(round));
+            split(
+                seq,
+                &errors,
+                &mut labels,
+                c as u32,
+                next as u32,
+                derived_seed(seed, STEP_SALT, round),
+            );
             next += 1;
         }
         round += 1;
@@ -383,7 +390,7 @@ pub fn exchange_parts(seq: &Sequence, samples: &[usize], mut labels: Vec<u32>, s
             &mut trial_labels,
             worst as u32,
             cheapest as u32,
-            seed.wrapping_add(trial as u64),
+            derived_seed(seed, STEP_SALT, trial as u64),
         );
         let (trial_kc, trial_motions) = lloyd(seq, samples, &mut trial_labels, kc_now);
         let trial_errors = vertex_errors(seq, samples, &trial_motions, trial_kc, &trial_labels);
@@ -435,6 +442,32 @@ fn split(seq: &Sequence, errors: &[f64], labels: &mut [u32], c: u32, new: u32, s
     });
     for &(_, i) in &by_distance[..half.max(1)] {
         labels[i] = new;
+    }
+}
+
+/// Told apart by [`derived_seed`]: the seeds of a solve's restarts, and those of the steps
+/// (split rounds, exchange trials) within one clustering.
+const RESTART_SALT: u64 = 0x5EED_0000_0000_0001;
+const STEP_SALT: u64 = 0x5EED_0000_0000_0002;
+
+/// The seed of restart `restart` of a solve whose seed is `seed` ([`super::SolverConfig::seed`]):
+/// `seed` itself for the first, a hash of both for the others.
+pub fn restart_seed(seed: u64, restart: usize) -> u64 {
+    derived_seed(seed, RESTART_SALT, restart as u64)
+}
+
+/// `seed` for index 0, otherwise a hash of seed, salt and index. Sums (`seed + index`, as
+/// before v0.12.0) made restart r of seed s restart 0 of seed s + r, and each round's
+/// seed the next round's in the restart after: `--seed 1`, `2` and `3` shared starts and
+/// ended at the same rig on 3 of the 10 non-exact shared sequences (session-21 note on
+/// issue 6).
+fn derived_seed(seed: u64, salt: u64, index: u64) -> u64 {
+    if index == 0 {
+        seed
+    } else {
+        // The salt is hashed first: salt ^ index alone would repeat across salts that
+        // differ in the low bits.
+        splitmix(seed ^ splitmix(splitmix(salt) ^ index))
     }
 }
 
@@ -505,6 +538,25 @@ mod tests {
         firsts.sort_unstable();
         firsts.dedup();
         assert_eq!(firsts.len(), 4, "{after_labels:?}");
+    }
+
+    #[test]
+    fn solves_with_nearby_seeds_share_no_split_seed() {
+        // Every split seed of restarts 0-2 and rounds 0-9 of solves with seeds 0-15: with
+        // sums, seed 1's second restart repeated seed 2's first, round for round.
+        let mut seen = std::collections::HashMap::new();
+        for seed in 0..16u64 {
+            for restart in 0..3 {
+                for round in 0..10u64 {
+                    let used = derived_seed(restart_seed(seed, restart), STEP_SALT, round);
+                    if let Some(before) = seen.insert(used, (seed, restart, round)) {
+                        panic!("seed {seed} restart {restart} round {round} repeats {before:?}");
+                    }
+                }
+            }
+        }
+        // The first restart's first split keeps the solve's own seed (seed 0: the worst vertex).
+        assert_eq!(derived_seed(restart_seed(0, 0), STEP_SALT, 0), 0);
     }
 
     #[test]

@@ -45,7 +45,7 @@ pub struct SolverConfig {
     pub candidates: usize,
     /// Frames used by clustering (evenly spaced, incl. first/last).
     pub sample_frames: usize,
-    /// Independent initialisations (split seeds `seed`, `seed+1`, ...); each runs
+    /// Independent initialisations (split seeds `seed`, then hashes of it: [`init::restart_seed`]); each runs
     /// `pilot_iterations`, then successive halving picks the one carried on. Alternation
     /// from one clustering lands in a local minimum; a few starts are cheap next to the
     /// full solve.
@@ -472,7 +472,7 @@ fn search(seq: &Sequence, cfg: &SolverConfig, proposal: Option<Proposal>, progre
         starts.push(state);
     };
     for r in 0..restarts {
-        let labels = init::cluster(seq, &samples, k_req, cfg.seed.wrapping_add(r as u64), progress);
+        let labels = init::cluster(seq, &samples, k_req, init::restart_seed(cfg.seed, r), progress);
         consider(labels, &mut starts, progress);
         if starts.iter().any(exact) {
             break;
