@@ -160,7 +160,11 @@ def main():
         triangles, frames = read_sequence(args.sequence)
         # float64 arithmetic on the float32 input; write_sequence rounds to float32 once.
         frames = frames * args.scale + args.offset
-        fps = json.load(open(os.path.join(args.sequence, "meta.json"))).get("fps", 30.0) if os.path.exists(os.path.join(args.sequence, "meta.json")) else 30.0
+        meta = os.path.join(args.sequence, "meta.json")
+        fps = 30.0
+        if os.path.exists(meta):
+            with open(meta) as f:
+                fps = json.load(f).get("fps", 30.0)
         write_sequence(args.out, triangles, frames, fps=fps, digits=9)
     elif args.kind == "sheet":
         rest, frames, triangles = sheet(args.side, args.frames)

@@ -457,10 +457,10 @@ pub fn restart_seed(seed: u64, restart: usize) -> u64 {
 }
 
 /// `seed` for index 0, otherwise a hash of seed, salt and index. Sums (`seed + index`, as
-/// before v0.12.0) made restart r of seed s restart 0 of seed s + r, and each round's
-/// seed the next round's in the restart after: `--seed 1`, `2` and `3` shared starts and
-/// ended at the same rig on 3 of the 10 non-exact shared sequences (session-21 note on
-/// issue 6).
+/// before v0.12.0) made restart r of seed s restart 0 of seed s + r, and round q + 1 of
+/// one restart split with the seed of round q of the next: nearby seeds shared starts,
+/// and of seeds 0-3, two or more ended at the same rig on dolphin_md2, morphsphere and
+/// sydney_md2 (session-21 note on issue 6).
 fn derived_seed(seed: u64, salt: u64, index: u64) -> u64 {
     if index == 0 {
         seed
