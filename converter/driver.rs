@@ -95,21 +95,36 @@ pub fn convert_with(
     };
     let strongest =
         |influences: &[rigmo::skinning::Influences]| -> Vec<u32> { influences.iter().map(rigmo::skinning::strongest_bone).collect() };
-    let (rig, solve) = match network {
-        None => rigmo::solve(&seq, &opts.solver, progress).map_err(rig_err)?,
-        Some((model, NetworkStart::Weights)) => {
-            let (influences, k) = network_start(model).map_err(rig_err)?;
-            rigmo::solve_from_influences(&seq, &opts.solver, influences, k, progress).map_err(rig_err)?
-        }
-        Some((model, NetworkStart::Partition)) => {
-            let (influences, k) = network_start(model).map_err(rig_err)?;
-            rigmo::solver::solve_from_labels(&seq, &opts.solver, strongest(&influences), k, progress).map_err(rig_err)?
-        }
-        Some((model, NetworkStart::Proposal)) => {
-            let mut propose = || network_start(model).map(|(influences, k)| (strongest(&influences), k));
-            rigmo::solver::solve_with_proposal(&seq, &opts.solver, Some(&mut propose), progress).map_err(rig_err)?
+    let mut solve_once = |cfg: &rigmo::SolverConfig| -> Result<(Rig, SolveReport), rigmo::RigError> {
+        match network {
+            None => rigmo::solve(&seq, cfg, progress),
+            Some((model, NetworkStart::Weights)) => {
+                let (influences, k) = network_start(model)?;
+                rigmo::solve_from_influences(&seq, cfg, influences, k, progress)
+            }
+            Some((model, NetworkStart::Partition)) => {
+                let (influences, k) = network_start(model)?;
+                rigmo::solver::solve_from_labels(&seq, cfg, strongest(&influences), k, progress)
+            }
+            Some((model, NetworkStart::Proposal)) => {
+                let mut propose = || network_start(model).map(|(influences, k)| (strongest(&influences), k));
+                rigmo::solver::solve_with_proposal(&seq, cfg, Some(&mut propose), progress)
+            }
         }
     };
+    // Each try is a whole solve with the next seed; the rig that ends lowest is kept.
+    let mut best: Option<(Rig, SolveReport)> = None;
+    for t in 0..opts.solver.tries.max(1) {
+        let cfg = rigmo::SolverConfig {
+            seed: opts.solver.seed.wrapping_add(t as u64),
+            ..opts.solver.clone()
+        };
+        let (rig, report) = solve_once(&cfg).map_err(rig_err)?;
+        if best.as_ref().is_none_or(|(_, kept)| report.rest_e_rms < kept.rest_e_rms) {
+            best = Some((rig, report));
+        }
+    }
+    let (rig, solve) = best.expect("at least one try");
     let mut rig = rigmo::solver::quantize_rig(&seq, rig, opts.weights.scale(), QUANTIZED_REFIT_SWEEPS);
     // The bind pose the rig was fitted to: the first frame, or where the solver moved it.
     let bind = rig.rest.take().unwrap_or_else(|| rest.clone());

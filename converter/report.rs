@@ -88,6 +88,7 @@ pub fn asset_report(
         "bones": {"requested": c.solve.bones_requested, "used": c.solve.bones_used, "pruned": c.solve.bones_pruned, "reseeded": c.solve.bones_reseeded},
         "influences": {"max": c.rig.max_influences_used()},
         "solver": {
+            "seed": c.solve.seed,
             "iterations": c.solve.iterations, "iteration_limit": c.solve.iteration_limit,
             "coarse": {"vertices": c.solve.coarse_vertices, "iterations": c.solve.coarse_iterations},
             "set_aside": {"starts": c.solve.set_aside_starts, "iterations": c.solve.set_aside_iterations},

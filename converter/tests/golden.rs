@@ -291,3 +291,48 @@ fn the_file_stores_the_bind_pose_the_rig_was_fitted_to() -> anyhow::Result<()> {
     );
     Ok(())
 }
+
+#[test]
+fn more_tries_keep_the_rig_of_the_best_seed() -> anyhow::Result<()> {
+    let dir = golden_dir().join("flag_md2");
+    let mesh = read_input(
+        &dir.join("anim.pc2"),
+        &ReadOptions {
+            fps: Some(10.0),
+            ..Default::default()
+        },
+    )?;
+    let run = |seed: u64, tries: usize| {
+        let opts = ConvertOptions {
+            solver: rigmo::SolverConfig {
+                bones: 16,
+                seed,
+                tries,
+                ..Default::default()
+            },
+            ..Default::default()
+        };
+        convert(&mesh, &opts, &mut |_| {})
+    };
+    let singles = [run(5, 1)?, run(6, 1)?, run(7, 1)?];
+    let best = run(5, 3)?;
+    // The kept rig is the single solve with the lowest error (the first of equal ones),
+    // to the bit, and the report names its seed.
+    let lowest = singles
+        .iter()
+        .enumerate()
+        .min_by(|(a, x), (b, y)| x.solve.rest_e_rms.total_cmp(&y.solve.rest_e_rms).then(a.cmp(b)))
+        .map(|(i, _)| i)
+        .expect("three solves");
+    // The seeds end at different rigs here, so the choice is a real one.
+    assert!(singles.iter().any(|s| s.solve.rest_e_rms != singles[0].solve.rest_e_rms));
+    assert_eq!(best.solve.seed, 5 + lowest as u64);
+    assert_eq!(best.solve.rest_e_rms, singles[lowest].solve.rest_e_rms);
+    assert_eq!(best.metrics.e_rms, singles[lowest].metrics.e_rms);
+    assert!(singles.iter().all(|s| best.metrics.e_rms <= s.metrics.e_rms + 1e-12));
+    assert_eq!(singles[1].solve.seed, 6);
+    // No try at all is refused, not run.
+    let refused = run(5, 0).err().expect("tries = 0 is refused").to_string();
+    assert!(refused.contains("tries"), "{refused}");
+    Ok(())
+}

@@ -65,6 +65,10 @@ pub struct SolverConfig {
     /// Largest factor by which each bind-pose round first carries the tracks along their
     /// last round's step ([`rest::refine`]); 0, the default, keeps the rounds plain.
     pub rest_extrapolation: f64,
+    /// Whole solves the converter runs, with seeds `seed`, `seed + 1`, ...; it keeps the
+    /// rig that ends at the lowest error (the earlier of equal ones). Rigs of different
+    /// seeds differ by chance, so more tries buy a lower error for proportionally more time.
+    pub tries: usize,
 }
 
 impl Default for SolverConfig {
@@ -88,6 +92,7 @@ impl Default for SolverConfig {
             extrapolation: DEFAULT_EXTRAPOLATION,
             rest_iterations: DEFAULT_REST_ITERATIONS,
             rest_extrapolation: 0.0,
+            tries: 1,
         }
     }
 }
@@ -280,6 +285,9 @@ pub struct SolveReport {
     pub rest_iterations: usize,
     pub rest_e_rms: f64,
     pub rest_moved: f64,
+    /// The seed of the solve whose rig was kept (`SolverConfig::seed`, or a later one of
+    /// its `tries`).
+    pub seed: u64,
 }
 
 /// One progress event: which stage and, during the alternation, the current E_RMS.
@@ -587,6 +595,7 @@ fn finish(
     diag: f64,
     progress: &mut dyn FnMut(Progress),
 ) -> (Rig, SolveReport) {
+    report.seed = cfg.seed;
     report.iterations = state.iterations_done;
     report.e_rms_history = state.history.clone();
     report.bones_reseeded = state.reseeded;
@@ -884,6 +893,9 @@ const SWAP_LEVEL_STEP: f64 = 3.162_277_660_168_379_5; // √10
 /// sequences, 2 also 1.007× on the larger ones, in 1.28× the time.
 pub const DEFAULT_EXTRAPOLATION: f64 = 1.0;
 
+/// Most [`SolverConfig::tries`] accepted: each is a whole solve.
+pub const MAX_TRIES: usize = 64;
+
 /// The default [`SolverConfig::rest_iterations`].
 pub const DEFAULT_REST_ITERATIONS: usize = 100;
 
@@ -1179,6 +1191,12 @@ fn validate(cfg: &SolverConfig) -> Result<(), RigError> {
                 reason: format!("must be 0..={MAX_EXTRAPOLATION}"),
             });
         }
+    }
+    if !(1..=MAX_TRIES).contains(&cfg.tries) {
+        return Err(RigError::InvalidOption {
+            name: "tries",
+            reason: format!("must be 1..={MAX_TRIES}"),
+        });
     }
     if cfg.candidates + MAX_INFLUENCES > qp::MAX_CANDIDATES {
         return Err(RigError::InvalidOption {
