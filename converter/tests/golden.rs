@@ -225,26 +225,50 @@ fn the_network_rig_is_what_its_file_carries() -> anyhow::Result<()> {
     Ok(())
 }
 
-#[test]
-fn the_file_stores_the_bind_pose_the_rig_was_fitted_to() -> anyhow::Result<()> {
-    let dir = golden_dir().join("flag_md2");
-    let mesh = read_input(
-        &dir.join("anim.pc2"),
+/// The flag_md2 golden case as read at its 10 fps.
+fn flag_md2() -> anyhow::Result<rigmo_converter::AnimatedMesh> {
+    let path = golden_dir().join("flag_md2").join("anim.pc2");
+    Ok(read_input(
+        &path,
         &ReadOptions {
             fps: Some(10.0),
             ..Default::default()
         },
-    )?;
-    let run = |rest_iterations: usize| {
-        let opts = ConvertOptions {
-            solver: rigmo::SolverConfig {
-                bones: 16,
-                rest_iterations,
-                ..Default::default()
-            },
+    )?)
+}
+
+/// `mesh` converted with `solver` and the other options at their defaults.
+fn convert_with_solver(
+    mesh: &rigmo_converter::AnimatedMesh,
+    solver: rigmo::SolverConfig,
+) -> Result<rigmo_converter::Converted, rigmo_converter::ConvertError> {
+    convert(
+        mesh,
+        &ConvertOptions {
+            solver,
             ..Default::default()
+        },
+        &mut |_| {},
+    )
+}
+
+/// The default solver with 16 bones, which the 106-vertex flag solves in about a second.
+fn sixteen_bones() -> rigmo::SolverConfig {
+    rigmo::SolverConfig {
+        bones: 16,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn the_file_stores_the_bind_pose_the_rig_was_fitted_to() -> anyhow::Result<()> {
+    let mesh = flag_md2()?;
+    let run = |rest_iterations: usize| {
+        let solver = rigmo::SolverConfig {
+            rest_iterations,
+            ..sixteen_bones()
         };
-        convert(&mesh, &opts, &mut |_| {})
+        convert_with_solver(&mesh, solver)
     };
     let positions = |glb: &[u8]| -> anyhow::Result<Vec<[f32; 3]>> {
         let g = gltf::Gltf::from_slice_without_validation(glb)?;
@@ -294,25 +318,14 @@ fn the_file_stores_the_bind_pose_the_rig_was_fitted_to() -> anyhow::Result<()> {
 
 #[test]
 fn more_tries_keep_the_rig_of_the_best_seed() -> anyhow::Result<()> {
-    let dir = golden_dir().join("flag_md2");
-    let mesh = read_input(
-        &dir.join("anim.pc2"),
-        &ReadOptions {
-            fps: Some(10.0),
-            ..Default::default()
-        },
-    )?;
+    let mesh = flag_md2()?;
     let run = |seed: u64, tries: usize| {
-        let opts = ConvertOptions {
-            solver: rigmo::SolverConfig {
-                bones: 16,
-                seed,
-                tries,
-                ..Default::default()
-            },
-            ..Default::default()
+        let solver = rigmo::SolverConfig {
+            seed,
+            tries,
+            ..sixteen_bones()
         };
-        convert(&mesh, &opts, &mut |_| {})
+        convert_with_solver(&mesh, solver)
     };
     let singles = [run(5, 1)?, run(6, 1)?, run(7, 1)?];
     let best = run(5, 3)?;
