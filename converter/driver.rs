@@ -87,15 +87,20 @@ pub fn convert_with(
     let rest: Vec<DVec3> = mesh.rest().iter().map(to_dvec).collect();
     let seq = rigmo::Sequence::new(&rest, &mesh.frames).map_err(rig_err)?;
     let started = Instant::now();
-    // The network's bones, their weights on this mesh, and each vertex's strongest bone.
-    let network_start = |model: &rigmo::network::RigMoVae| -> Result<(Vec<rigmo::skinning::Influences>, usize), rigmo::RigError> {
-        let bones = rigmo::network::infer::predict_bones(model, &mesh.frames, mesh.vertices, &mesh.triangles)?;
-        let influences = rigmo::network::infer::influences_on_surface(&rest, &mesh.triangles, &bones, opts.solver.max_influences);
-        Ok((influences, bones.len()))
+    // The network's bones and their weights on this mesh, and each vertex's strongest
+    // bone. The network does not depend on the seed, so it runs once for all --tries.
+    let mut network_bones: Option<(Vec<rigmo::skinning::Influences>, usize)> = None;
+    let mut network_start = |model: &rigmo::network::RigMoVae| -> Result<(Vec<rigmo::skinning::Influences>, usize), rigmo::RigError> {
+        if network_bones.is_none() {
+            let bones = rigmo::network::infer::predict_bones(model, &mesh.frames, mesh.vertices, &mesh.triangles)?;
+            let influences = rigmo::network::infer::influences_on_surface(&rest, &mesh.triangles, &bones, opts.solver.max_influences);
+            network_bones = Some((influences, bones.len()));
+        }
+        Ok(network_bones.clone().expect("computed above"))
     };
     let strongest =
         |influences: &[rigmo::skinning::Influences]| -> Vec<u32> { influences.iter().map(rigmo::skinning::strongest_bone).collect() };
-    let mut solve_once = |cfg: &rigmo::SolverConfig| -> Result<(Rig, SolveReport), rigmo::RigError> {
+    let solve_once = |cfg: &rigmo::SolverConfig| -> Result<(Rig, SolveReport), rigmo::RigError> {
         match network {
             None => rigmo::solve(&seq, cfg, progress),
             Some((model, NetworkStart::Weights)) => {
@@ -112,19 +117,7 @@ pub fn convert_with(
             }
         }
     };
-    // Each try is a whole solve with the next seed; the rig that ends lowest is kept.
-    let mut best: Option<(Rig, SolveReport)> = None;
-    for t in 0..opts.solver.tries.max(1) {
-        let cfg = rigmo::SolverConfig {
-            seed: opts.solver.seed.wrapping_add(t as u64),
-            ..opts.solver.clone()
-        };
-        let (rig, report) = solve_once(&cfg).map_err(rig_err)?;
-        if best.as_ref().is_none_or(|(_, kept)| report.rest_e_rms < kept.rest_e_rms) {
-            best = Some((rig, report));
-        }
-    }
-    let (rig, solve) = best.expect("at least one try");
+    let (rig, solve) = rigmo::solver::best_of_tries(&opts.solver, solve_once).map_err(rig_err)?;
     let mut rig = rigmo::solver::quantize_rig(&seq, rig, opts.weights.scale(), QUANTIZED_REFIT_SWEEPS);
     // The bind pose the rig was fitted to: the first frame, or where the solver moved it.
     let bind = rig.rest.take().unwrap_or_else(|| rest.clone());

@@ -65,9 +65,10 @@ pub struct SolverConfig {
     /// Largest factor by which each bind-pose round first carries the tracks along their
     /// last round's step ([`rest::refine`]); 0, the default, keeps the rounds plain.
     pub rest_extrapolation: f64,
-    /// Whole solves the converter runs, with seeds `seed`, `seed + 1`, ...; it keeps the
-    /// rig that ends at the lowest error (the earlier of equal ones). Rigs of different
-    /// seeds differ by chance, so more tries buy a lower error for proportionally more time.
+    /// Whole solves with seeds `seed`, `seed + 1`, ... ([`best_of_tries`]); the rig that
+    /// ends at the lowest error is kept. Rigs of different seeds differ by chance, so more
+    /// tries buy a lower error for proportionally more time. The single-solve functions
+    /// ([`solve`] and the other starts) run one solve at `seed`.
     pub tries: usize,
 }
 
@@ -383,6 +384,28 @@ pub fn sample_frames(frames: usize, count: usize) -> Vec<usize> {
         .collect();
     out.dedup();
     out
+}
+
+/// Runs `solve_once` (any of the solve functions, for one start) `cfg.tries` times with
+/// seeds `cfg.seed`, `cfg.seed + 1`, ..., and keeps the rig whose solve ended at the
+/// lowest error (`SolveReport::rest_e_rms`; the earlier of equal ones). A try that fails
+/// ends the whole run with its error; `tries` = 0 is refused by the first solve.
+pub fn best_of_tries(
+    cfg: &SolverConfig,
+    mut solve_once: impl FnMut(&SolverConfig) -> Result<(Rig, SolveReport), RigError>,
+) -> Result<(Rig, SolveReport), RigError> {
+    let mut best: Option<(Rig, SolveReport)> = None;
+    for t in 0..cfg.tries.max(1) {
+        let one = SolverConfig {
+            seed: cfg.seed.wrapping_add(t as u64),
+            ..cfg.clone()
+        };
+        let (rig, report) = solve_once(&one)?;
+        if best.as_ref().is_none_or(|(_, kept)| report.rest_e_rms < kept.rest_e_rms) {
+            best = Some((rig, report));
+        }
+    }
+    Ok(best.expect("at least one try"))
 }
 
 /// Finds the rig. `progress` is called from the solving thread only.
