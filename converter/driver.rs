@@ -100,7 +100,7 @@ pub fn convert_with(
     };
     let strongest =
         |influences: &[rigmo::skinning::Influences]| -> Vec<u32> { influences.iter().map(rigmo::skinning::strongest_bone).collect() };
-    let solve_once = |cfg: &rigmo::SolverConfig| -> Result<(Rig, SolveReport), rigmo::RigError> {
+    let solve_once = |cfg: &rigmo::SolverConfig, progress: &mut dyn FnMut(Progress)| -> Result<(Rig, SolveReport), rigmo::RigError> {
         match network {
             None => rigmo::solve(&seq, cfg, progress),
             Some((model, NetworkStart::Weights)) => {
@@ -117,7 +117,7 @@ pub fn convert_with(
             }
         }
     };
-    let (rig, solve) = rigmo::solver::best_of_tries(&opts.solver, solve_once).map_err(rig_err)?;
+    let (rig, solve) = rigmo::solver::best_of_tries(&opts.solver, progress, solve_once).map_err(rig_err)?;
     let mut rig = rigmo::solver::quantize_rig(&seq, rig, opts.weights.scale(), QUANTIZED_REFIT_SWEEPS);
     // The bind pose the rig was fitted to: the first frame, or where the solver moved it.
     let bind = rig.rest.take().unwrap_or_else(|| rest.clone());

@@ -941,8 +941,15 @@ fn run_convert(args: ConvertArgs) -> Result<i32, ConvertError> {
             rigmo::Iterations::Auto => rigmo::solver::AUTO_ITERATIONS_MIN,
         } as u64,
     );
+    // With --tries above 1, every message names the solve it belongs to.
+    let mut try_label = String::new();
     let mut progress = |p: Progress| match p {
-        Progress::Clustering { clusters, target } => bar.set_message(format!("clustering {clusters}/{target} parts")),
+        Progress::Try { index, of, seed } => {
+            try_label = format!("try {index}/{of} (seed {seed}): ");
+            bar.set_position(0);
+            bar.set_message(format!("{try_label}starting"));
+        }
+        Progress::Clustering { clusters, target } => bar.set_message(format!("{try_label}clustering {clusters}/{target} parts")),
         Progress::Iteration {
             iteration,
             of,
@@ -952,12 +959,12 @@ fn run_convert(args: ConvertArgs) -> Result<i32, ConvertError> {
             // A coarse search and the full-mesh refinement after it each count from 1.
             bar.set_length(of as u64);
             bar.set_position(iteration as u64);
-            bar.set_message(format!("solving on {vertices} vertices, E_RMS {e_rms:.4}"));
+            bar.set_message(format!("{try_label}solving on {vertices} vertices, E_RMS {e_rms:.4}"));
         }
         Progress::BindPose { round, of, e_rms } => {
             bar.set_length(of as u64);
             bar.set_position(round as u64);
-            bar.set_message(format!("bind pose, E_RMS {e_rms:.4}"));
+            bar.set_message(format!("{try_label}bind pose, E_RMS {e_rms:.4}"));
         }
     };
     let result = convert_asset(

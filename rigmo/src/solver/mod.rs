@@ -312,6 +312,13 @@ pub enum Progress {
         of: usize,
         e_rms: f64,
     },
+    /// Whole solve `index` (from 1) of `of` in [`best_of_tries`], with seed `seed`; the
+    /// counts that follow start again from the beginning.
+    Try {
+        index: usize,
+        of: usize,
+        seed: u64,
+    },
 }
 
 /// Borrowed view of a sequence: rest positions and frames as stored by the converter.
@@ -389,18 +396,29 @@ pub fn sample_frames(frames: usize, count: usize) -> Vec<usize> {
 /// Runs `solve_once` (any of the solve functions, for one start) `cfg.tries` times with
 /// seeds `cfg.seed`, `cfg.seed + 1`, ..., and keeps the rig whose solve ended at the
 /// lowest error (`SolveReport::rest_e_rms`; the earlier of equal ones). A try that fails
-/// ends the whole run with its error; `tries` = 0 is refused by the first solve.
+/// ends the whole run with its error; `tries` = 0 is refused by the first solve. With more
+/// than one try, each starts with [`Progress::Try`], so that a progress display can say
+/// which solve its counts belong to; `solve_once` reports to the `progress` it is given.
 pub fn best_of_tries(
     cfg: &SolverConfig,
-    mut solve_once: impl FnMut(&SolverConfig) -> Result<(Rig, SolveReport), RigError>,
+    progress: &mut dyn FnMut(Progress),
+    mut solve_once: impl FnMut(&SolverConfig, &mut dyn FnMut(Progress)) -> Result<(Rig, SolveReport), RigError>,
 ) -> Result<(Rig, SolveReport), RigError> {
     let mut best: Option<(Rig, SolveReport)> = None;
-    for t in 0..cfg.tries.max(1) {
+    let tries = cfg.tries.max(1);
+    for t in 0..tries {
         let one = SolverConfig {
             seed: cfg.seed.wrapping_add(t as u64),
             ..cfg.clone()
         };
-        let (rig, report) = solve_once(&one)?;
+        if tries > 1 {
+            progress(Progress::Try {
+                index: t + 1,
+                of: tries,
+                seed: one.seed,
+            });
+        }
+        let (rig, report) = solve_once(&one, progress)?;
         if best.as_ref().is_none_or(|(_, kept)| report.rest_e_rms < kept.rest_e_rms) {
             best = Some((rig, report));
         }

@@ -893,3 +893,64 @@ fn an_extrapolation_outside_its_range_is_refused() {
         }
     }
 }
+
+#[test]
+fn best_of_tries_keeps_the_lowest_error_and_the_earlier_of_equal_ones() {
+    let (rest, frames) = bending_cylinder(3, 8);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let cfg = SolverConfig {
+        bones: 3,
+        iterations: Iterations::Fixed(2),
+        seed: 10,
+        tries: 4,
+        ..Default::default()
+    };
+    let (rig, report) = solve(&seq, &cfg, &mut quiet).unwrap();
+    // Errors by seed, with the lowest twice (seeds 11 and 12), so the earlier must win.
+    let errors = [0.3, 0.1, 0.1, 0.2];
+    let mut seeds_solved = Vec::new();
+    let mut events = Vec::new();
+    let (_, kept) = best_of_tries(
+        &cfg,
+        &mut |p| {
+            if let Progress::Try { index, of, seed } = p {
+                events.push((index, of, seed));
+            }
+        },
+        |one, _| {
+            seeds_solved.push(one.seed);
+            let e = errors[(one.seed - cfg.seed) as usize];
+            Ok((
+                rig.clone(),
+                SolveReport {
+                    rest_e_rms: e,
+                    seed: one.seed,
+                    ..report.clone()
+                },
+            ))
+        },
+    )
+    .unwrap();
+    assert_eq!(seeds_solved, vec![10, 11, 12, 13]);
+    assert_eq!(events, vec![(1, 4, 10), (2, 4, 11), (3, 4, 12), (4, 4, 13)]);
+    assert_eq!((kept.seed, kept.rest_e_rms), (11, 0.1));
+
+    // One try reports no Try event, and a failing try ends the run with its error.
+    let mut events = 0;
+    let single = SolverConfig { tries: 1, ..cfg.clone() };
+    best_of_tries(
+        &single,
+        &mut |p| events += matches!(p, Progress::Try { .. }) as usize,
+        |one, progress| solve(&seq, one, progress),
+    )
+    .unwrap();
+    assert_eq!(events, 0);
+    let failed = best_of_tries(&cfg, &mut quiet, |one, _| {
+        if one.seed == 12 {
+            Err(RigError::NoFrames)
+        } else {
+            Ok((rig.clone(), report.clone()))
+        }
+    });
+    assert!(matches!(failed, Err(RigError::NoFrames)), "{:?}", failed.map(|(_, r)| r.seed));
+}
