@@ -89,7 +89,7 @@ pub fn asset_report(
         "influences": {"max": c.rig.max_influences_used()},
         "solver": {
             "seed": c.solve.seed,
-            "iterations": c.solve.iterations, "iteration_limit": c.solve.iteration_limit,
+            "iterations": c.solve.iterations, "iteration_limit": c.solve.iteration_limit, "tolerance": c.solve.tolerance,
             "coarse": {"vertices": c.solve.coarse_vertices, "iterations": c.solve.coarse_iterations},
             "set_aside": {"starts": c.solve.set_aside_starts, "iterations": c.solve.set_aside_iterations},
             "rest": {"iterations": c.solve.rest_iterations, "e_rms": c.solve.rest_e_rms, "moved": c.solve.rest_moved},

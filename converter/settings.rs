@@ -195,4 +195,33 @@ mod tests {
         }
         std::fs::remove_dir_all(&dir).unwrap();
     }
+
+    #[test]
+    fn tolerance_reads_as_a_number_or_auto_and_refuses_anything_else() {
+        let dir = std::env::temp_dir().join(format!("rigmo-settings-tol-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let cases = [
+            ("a.toml", "[solver]\ntolerance = 0.0005\n", rigmo::Tolerance::Fixed(0.0005)),
+            ("b.toml", "[solver]\ntolerance = \"auto\"\n", rigmo::Tolerance::Auto),
+            ("c.json", r#"{"solver": {"tolerance": 0}}"#, rigmo::Tolerance::Fixed(0.0)),
+            ("d.json", r#"{"solver": {"tolerance": "AUTO"}}"#, rigmo::Tolerance::Auto),
+        ];
+        for (name, text, expected) in cases {
+            let p = dir.join(name);
+            std::fs::write(&p, text).unwrap();
+            let s = Settings::load(&p).unwrap();
+            assert_eq!(s.solver.tolerance, expected, "{name}");
+            assert_eq!(toml::from_str::<Settings>(&s.to_toml()).unwrap(), s, "{name} prints and reads back");
+        }
+        for (name, text, named) in [
+            ("e.toml", "[solver]\ntolerance = -0.1\n", "-0.1"),
+            ("f.toml", "[solver]\ntolerance = \"small\"\n", "small"),
+        ] {
+            let p = dir.join(name);
+            std::fs::write(&p, text).unwrap();
+            let e = Settings::load(&p).unwrap_err().to_string();
+            assert!(e.contains(named), "{name}: {e}");
+        }
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }

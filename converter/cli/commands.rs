@@ -168,9 +168,9 @@ pub struct SettingsArgs {
     /// Maximum solver iterations, or auto: as many as 3e8 vertex-frame-iterations allow, from 100 to 1000 (1000 for a 300,000-vertex-frame sequence, 100 from 3,000,000 up; up to there at most about 14-26 s of solving on 2 cores, beyond it longer: 60 s for 40,000 vertices × 500 frames). A start's solve stops earlier where moving bones has stopped paying (see --tolerance); the rest of the bound then goes to the starts set aside (see --restarts). [default: auto]
     #[arg(long, value_name = "N|auto")]
     pub iterations: Option<rigmo::Iterations>,
-    /// When the solve stops: at a stall, E_RMS improving by less than this fraction for --patience iterations. Before that, a stall at 10× this moves the least useful bone to the region that holds the most error and the solve goes on (with 8 or more iterations left); each move that does not beat the pace of the descent before it sends the solve back to its best rig, divides the stall level by √10 and sends the next move to the next-worst region. When the level falls below this, the solve stops if these moves did not improve its best rig, and starts them again from 10× if they did. [default: 0.001]
-    #[arg(long)]
-    pub tolerance: Option<f64>,
+    /// When the solve stops: at a stall, E_RMS improving by less than this fraction for --patience iterations. Before that, a stall at 10× this moves the least useful bone to the region that holds the most error and the solve goes on (with 8 or more iterations left); each move that does not beat the pace of the descent before it sends the solve back to its best rig, divides the stall level by √10 and sends the next move to the next-worst region. When the level falls below this, the solve stops if these moves did not improve its best rig, and starts them again from 10× if they did. The bind-pose rounds stop at it too. auto: 0.1 / the iteration bound (1e-3 at 100 iterations, 1e-4 at 1000), so a solve with more iterations lets each bone layout settle longer before moving a bone. [default: auto]
+    #[arg(long, value_name = "F|auto")]
+    pub tolerance: Option<rigmo::Tolerance>,
     /// Iterations below --tolerance that make a stall. [default: 3]
     #[arg(long)]
     pub patience: Option<usize>,

@@ -18,4 +18,4 @@ pub use gaussian::GaussianBone;
 pub use math::Rigid;
 pub use rig::Rig;
 pub use skinning::{Influences, MAX_INFLUENCES};
-pub use solver::{solve, solve_from_influences, Iterations, Progress, Sequence, SolveReport, SolverConfig};
+pub use solver::{solve, solve_from_influences, Iterations, Progress, Sequence, SolveReport, SolverConfig, Tolerance};

@@ -36,7 +36,9 @@ pub struct SolverConfig {
     pub iterations: Iterations,
     /// A stall is E_RMS improving by less than this fraction for `patience` iterations;
     /// the solve stops at one, after moving a bone if that still helps (see `alternate`).
-    pub tolerance: f64,
+    /// A number, or `auto` (the default), which sizes it to the iteration bound
+    /// ([`Tolerance::at`]).
+    pub tolerance: Tolerance,
     pub patience: usize,
     /// Picks among near-worst vertices when splitting clusters; the same seed gives the
     /// same bytes.
@@ -78,7 +80,7 @@ impl Default for SolverConfig {
             bones: 32,
             max_influences: 4,
             iterations: Iterations::Auto,
-            tolerance: 1e-3,
+            tolerance: Tolerance::Auto,
             patience: 3,
             seed: 0,
             // More candidates let the weight step find the blends a vertex needs: at 60
@@ -198,6 +200,97 @@ impl<'de> serde::Deserialize<'de> for Iterations {
     }
 }
 
+/// The solver's stall level: the relative E_RMS gain per iteration below which an
+/// iteration counts towards a stall.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Tolerance {
+    /// [`AUTO_TOLERANCE_GAIN`] over the stage's iteration bound: a pace that would gain
+    /// less than that over the whole bound is a stall.
+    Auto,
+    Fixed(f64),
+}
+
+/// The gain over a whole iteration bound that `Tolerance::Auto` calls a stall: 1e-3 per
+/// iteration at 100 iterations (the fixed default before it, which large sequences keep),
+/// 1e-4 at 1000. A fixed level made a long solve swap bones (which starts at 10× the
+/// level) as eagerly as a short one, although it had ten times the iterations to let each
+/// bone layout settle. Against the fixed 1e-3, at the other defaults: E_RMS 0.919× in
+/// geometric mean over the 10 non-exact shared sequences and four larger caches at seed 0
+/// (flag_md2 0.74, morphsphere 0.76, fox_walk 0.81, fox_run 0.90, none worse by 2%), for
+/// 1.17× the time (session-22 note on issue 6).
+pub const AUTO_TOLERANCE_GAIN: f64 = 0.1;
+
+impl Tolerance {
+    /// The level for a stage of at most `limit` iterations.
+    pub fn at(self, limit: usize) -> f64 {
+        match self {
+            Tolerance::Fixed(level) => level,
+            Tolerance::Auto => AUTO_TOLERANCE_GAIN / limit.max(1) as f64,
+        }
+    }
+}
+
+impl std::fmt::Display for Tolerance {
+    fn fmt(&self, f: &mut std::fmt::Formatter<'_>) -> std::fmt::Result {
+        match self {
+            Tolerance::Auto => f.write_str("auto"),
+            Tolerance::Fixed(level) => write!(f, "{level}"),
+        }
+    }
+}
+
+impl std::str::FromStr for Tolerance {
+    type Err = String;
+    fn from_str(s: &str) -> Result<Self, String> {
+        if s.eq_ignore_ascii_case("auto") {
+            return Ok(Tolerance::Auto);
+        }
+        match s.parse::<f64>() {
+            Ok(level) if level >= 0.0 && level.is_finite() => Ok(Tolerance::Fixed(level)),
+            _ => Err(format!("expected a non-negative number or \"auto\", found {s:?}")),
+        }
+    }
+}
+
+impl Serialize for Tolerance {
+    fn serialize<S: serde::Serializer>(&self, serializer: S) -> Result<S::Ok, S::Error> {
+        match self {
+            Tolerance::Auto => serializer.serialize_str("auto"),
+            Tolerance::Fixed(level) => serializer.serialize_f64(*level),
+        }
+    }
+}
+
+impl<'de> serde::Deserialize<'de> for Tolerance {
+    fn deserialize<D: serde::Deserializer<'de>>(deserializer: D) -> Result<Self, D::Error> {
+        // A visitor rather than an untagged enum, so a bad value is named in the error.
+        struct Visitor;
+        impl serde::de::Visitor<'_> for Visitor {
+            type Value = Tolerance;
+            fn expecting(&self, f: &mut std::fmt::Formatter) -> std::fmt::Result {
+                f.write_str("a non-negative number or \"auto\"")
+            }
+            fn visit_f64<E: serde::de::Error>(self, level: f64) -> Result<Tolerance, E> {
+                if level >= 0.0 && level.is_finite() {
+                    Ok(Tolerance::Fixed(level))
+                } else {
+                    Err(E::custom(format!("tolerance {level} is not a non-negative number")))
+                }
+            }
+            fn visit_u64<E: serde::de::Error>(self, n: u64) -> Result<Tolerance, E> {
+                self.visit_f64(n as f64)
+            }
+            fn visit_i64<E: serde::de::Error>(self, n: i64) -> Result<Tolerance, E> {
+                self.visit_f64(n as f64)
+            }
+            fn visit_str<E: serde::de::Error>(self, s: &str) -> Result<Tolerance, E> {
+                s.parse().map_err(E::custom)
+            }
+        }
+        deserializer.deserialize_any(Visitor)
+    }
+}
+
 /// Longest run of the inner dimension one matrix-kernel call sums over. gemm splits a
 /// longer one into blocks sized from the CPU's L1 cache (never below 512), and the blocks
 /// decide the order of the additions, so without this cap a sequence of more than 170
@@ -268,6 +361,9 @@ pub struct SolveReport {
     pub iterations: usize,
     /// The bound `iterations` was held to (`SolverConfig::iterations` for this sequence).
     pub iteration_limit: usize,
+    /// The stall level of the full-mesh alternation and the bind-pose rounds
+    /// (`SolverConfig::tolerance` at `iteration_limit`).
+    pub tolerance: f64,
     /// Vertices of the coarse search ([`coarse`]); 0 when the whole solve ran on all of them.
     pub coarse_vertices: usize,
     /// Iterations of the coarse search, before the `iterations` on the full mesh.
@@ -456,6 +552,7 @@ pub fn solve_with_proposal(
     let report = SolveReport {
         bones_requested: cfg.bones,
         iteration_limit: limit,
+        tolerance: cfg.tolerance.at(limit),
         ..Default::default()
     };
     let Some(size) = coarse::subsample_size(n, cfg.coarse_vertices, cfg.bones) else {
@@ -855,6 +952,7 @@ fn refine_from(seq: &Sequence, cfg: &SolverConfig, mut state: State, progress: &
     let report = SolveReport {
         bones_requested: cfg.bones,
         iteration_limit: limit,
+        tolerance: cfg.tolerance.at(limit),
         ..Default::default()
     };
     finish(seq, cfg, state, report, k, diag, progress)
@@ -1053,6 +1151,7 @@ fn alternate(
 ) {
     let (n, t_count, k) = (seq.vertices, seq.frame_count, state.k);
     let limit = cfg.iterations.limit(n, t_count);
+    let tolerance = cfg.tolerance.at(limit);
     let mut influences = state.influences.clone();
     let mut world = state.world.clone();
     let mut err_now = state.err;
@@ -1062,7 +1161,7 @@ fn alternate(
     let mut done = 0;
     // The stall level starts above --tolerance when swaps are on; each swap that does not
     // pay lowers it, and an unpaid stall below --tolerance ends the swap cycle.
-    let mut level = if swaps { cfg.tolerance * SWAP_LEVEL_START } else { cfg.tolerance };
+    let mut level = if swaps { tolerance * SWAP_LEVEL_START } else { tolerance };
     let mut pending_swap: Option<PendingSwap> = None;
     let mut failed_from: Option<f64> = None;
     // The best error when the current swap cycle (the level's walk from its start down to
@@ -1156,15 +1255,15 @@ fn alternate(
             unpaid += 1;
             // Back to the best rig, and a stricter stall before the next swap.
             failed_from = Some(state.err);
-            level = if useless { cfg.tolerance } else { level / SWAP_LEVEL_STEP };
-            if level < cfg.tolerance * (1.0 - 1e-9) {
+            level = if useless { tolerance } else { level / SWAP_LEVEL_STEP };
+            if level < tolerance * (1.0 - 1e-9) {
                 // The cycle is over. One that improved the best rig starts another: the
                 // new best rig has new weak bones and worst regions to try.
                 if state.err >= cycle_err {
                     break;
                 }
                 cycle_err = state.err;
-                level = cfg.tolerance * SWAP_LEVEL_START;
+                level = tolerance * SWAP_LEVEL_START;
                 failed_from = None;
             }
             influences.clone_from(&state.influences);
@@ -1219,11 +1318,13 @@ fn validate(cfg: &SolverConfig) -> Result<(), RigError> {
             reason: format!("must be 1..={MAX_INFLUENCES}"),
         });
     }
-    if !(cfg.tolerance >= 0.0) {
-        return Err(RigError::InvalidOption {
-            name: "tolerance",
-            reason: "must be >= 0".into(),
-        });
+    if let Tolerance::Fixed(level) = cfg.tolerance {
+        if !(level >= 0.0 && level.is_finite()) {
+            return Err(RigError::InvalidOption {
+                name: "tolerance",
+                reason: "must be a finite number >= 0, or auto".into(),
+            });
+        }
     }
     for (name, factor) in [("extrapolation", cfg.extrapolation), ("rest_extrapolation", cfg.rest_extrapolation)] {
         if !(0.0..=MAX_EXTRAPOLATION).contains(&factor) {

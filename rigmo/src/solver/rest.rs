@@ -100,7 +100,8 @@ pub struct Refined {
 }
 
 /// Alternates bind-pose, weight and transform steps from a solved rig, at most `rounds`
-/// times, stopping where a round gains less than `cfg.tolerance` (relative) for
+/// times, stopping where a round gains less than `cfg.tolerance` (relative, at the
+/// alternation's iteration bound: [`super::Tolerance::at`]) for
 /// `cfg.patience` rounds in a row. Every step minimises the error over its own unknowns,
 /// so the error never rises (the float32 rounding of the positions aside, which the best
 /// rig kept guards against). `influences` and `world` are updated to the best rig, whose
@@ -136,6 +137,7 @@ pub fn refine(
     // Σ|v − v̂|² of (rest, inf, wor): what an undone round goes back to.
     let mut err_now = err;
     let mut stalls = 0;
+    let tolerance = cfg.tolerance.at(cfg.iterations.limit(seq.vertices, seq.frame_count));
     while best.rounds < rounds && crate::metrics::e_rms_from_sum(best.err, seq.vertices, seq.frame_count, diag) > super::EXACT_E_RMS {
         let now = Sequence { rest: &rest, ..*seq };
         let world_before = momentum.on().then(|| wor.clone());
@@ -178,7 +180,7 @@ pub fn refine(
         if undone {
             continue;
         }
-        if gained < cfg.tolerance * best.err {
+        if gained < tolerance * best.err {
             stalls += 1;
             if stalls >= cfg.patience.max(1) {
                 break;

@@ -536,7 +536,7 @@ fn a_swap_that_does_not_pay_resumes_the_descent_from_the_best_rig() {
     // Without extrapolation, so that one iteration from the best rig is one plain step.
     let cfg = SolverConfig {
         bones: 3,
-        tolerance: 0.002,
+        tolerance: Tolerance::Fixed(0.002),
         iterations: Iterations::Fixed(100),
         extrapolation: 0.0,
         ..Default::default()
@@ -566,7 +566,10 @@ fn a_swap_that_does_not_pay_resumes_the_descent_from_the_best_rig() {
     assert!(first > cfg.patience);
     for t in first - cfg.patience..first {
         let gain = (plain.history[t - 1] - plain.history[t]) / plain.history[t - 1];
-        assert!(gain < 10.0 * cfg.tolerance, "iteration {t} gained {gain} before the first swap");
+        assert!(
+            gain < 10.0 * cfg.tolerance.at(0),
+            "iteration {t} gained {gain} before the first swap"
+        );
     }
     assert!(swapped.reseeded > 0, "the swap is counted");
     // For each swap, the best rig when it was made (the same solve, stopped there), and the
@@ -863,7 +866,7 @@ fn extrapolation_speeds_up_the_descent() {
         let cfg = SolverConfig {
             bones: 5,
             iterations: Iterations::Fixed(25),
-            tolerance: 0.0,
+            tolerance: Tolerance::Fixed(0.0),
             restarts: 1,
             extrapolation,
             ..Default::default()
@@ -953,4 +956,27 @@ fn best_of_tries_keeps_the_lowest_error_and_the_earlier_of_equal_ones() {
         }
     });
     assert!(matches!(failed, Err(RigError::NoFrames)), "{:?}", failed.map(|(_, r)| r.seed));
+}
+
+#[test]
+fn an_automatic_tolerance_shrinks_with_the_iteration_bound() {
+    assert!((Tolerance::Auto.at(100) - 1e-3).abs() < 1e-15);
+    assert!((Tolerance::Auto.at(1000) - 1e-4).abs() < 1e-15);
+    assert!(Tolerance::Auto.at(0).is_finite());
+    assert_eq!(Tolerance::Fixed(0.002).at(1000), 0.002);
+    assert_eq!("auto".parse::<Tolerance>(), Ok(Tolerance::Auto));
+    assert_eq!("1e-3".parse::<Tolerance>(), Ok(Tolerance::Fixed(1e-3)));
+    for bad in ["-1e-3", "nan", "inf", "", "tight"] {
+        assert!(bad.parse::<Tolerance>().is_err(), "{bad:?} was accepted");
+    }
+    let cfg = SolverConfig {
+        tolerance: Tolerance::Fixed(f64::NAN),
+        ..Default::default()
+    };
+    let (rest, frames) = bending_cylinder(2, 3);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    assert!(matches!(
+        solve(&seq, &cfg, &mut quiet),
+        Err(RigError::InvalidOption { name: "tolerance", .. })
+    ));
 }
