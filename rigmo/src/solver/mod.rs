@@ -214,10 +214,11 @@ pub enum Tolerance {
 /// iteration at 100 iterations (the fixed default before it, which large sequences keep),
 /// 1e-4 at 1000. A fixed level made a long solve swap bones (which starts at 10× the
 /// level) as eagerly as a short one, although it had ten times the iterations to let each
-/// bone layout settle. Against the fixed 1e-3, at the other defaults: E_RMS 0.919× in
-/// geometric mean over the 10 non-exact shared sequences and four larger caches at seed 0
-/// (flag_md2 0.74, morphsphere 0.76, fox_walk 0.81, fox_run 0.90, none worse by 2%), for
-/// 1.17× the time (session-22 note on issue 6).
+/// bone layout settle. Against the fixed 1e-3, at the other defaults: E_RMS 0.927× in
+/// geometric mean over 39 solves (the 10 non-exact shared sequences at seeds 0-2, five
+/// larger caches at seeds 0-1), 24 of them more than 2% better and four more than 2%
+/// worse (at most 5.5%), for 1.10× the time at seed 0. A gain of 0.03 instead was worse
+/// than 0.1 on 9 of 14 of those sequences at seed 0 (session-22 note on issue 6).
 pub const AUTO_TOLERANCE_GAIN: f64 = 0.1;
 
 impl Tolerance {
