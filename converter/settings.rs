@@ -176,46 +176,39 @@ mod tests {
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
-    #[test]
-    fn iterations_read_as_a_number_or_auto_in_toml_and_json() {
-        let dir = std::env::temp_dir().join(format!("rigmo-settings-iter-{}", std::process::id()));
-        std::fs::create_dir_all(&dir).unwrap();
-        let cases = [
-            ("a.toml", "[solver]\niterations = 250\n", rigmo::Iterations::Fixed(250)),
-            ("b.toml", "[solver]\niterations = \"auto\"\n", rigmo::Iterations::Auto),
-            ("c.json", r#"{"solver": {"iterations": 0}}"#, rigmo::Iterations::Fixed(0)),
-            ("d.json", r#"{"solver": {"iterations": "auto"}}"#, rigmo::Iterations::Auto),
-        ];
-        for (name, text, expected) in cases {
-            let p = dir.join(name);
-            std::fs::write(&p, text).unwrap();
-            let s = Settings::load(&p).unwrap();
-            assert_eq!(s.solver.iterations, expected, "{name}");
-            assert_eq!(toml::from_str::<Settings>(&s.to_toml()).unwrap(), s, "{name} prints and reads back");
-        }
-        std::fs::remove_dir_all(&dir).unwrap();
+    /// Writes `text` as `dir/name`, loads it, and checks that it prints and reads back.
+    fn load_checked(dir: &Path, name: &str, text: &str) -> Settings {
+        let p = dir.join(name);
+        std::fs::write(&p, text).unwrap();
+        let s = Settings::load(&p).unwrap_or_else(|e| panic!("{name}: {e}"));
+        assert_eq!(toml::from_str::<Settings>(&s.to_toml()).unwrap(), s, "{name} prints and reads back");
+        s
     }
 
     #[test]
-    fn tolerance_reads_as_a_number_or_auto_and_refuses_anything_else() {
-        let dir = std::env::temp_dir().join(format!("rigmo-settings-tol-{}", std::process::id()));
+    fn iterations_and_tolerance_read_as_a_number_or_auto_in_toml_and_json() {
+        use rigmo::{Iterations, Tolerance};
+        let dir = std::env::temp_dir().join(format!("rigmo-settings-auto-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        let cases = [
-            ("a.toml", "[solver]\ntolerance = 0.0005\n", rigmo::Tolerance::Fixed(0.0005)),
-            ("b.toml", "[solver]\ntolerance = \"auto\"\n", rigmo::Tolerance::Auto),
-            ("c.json", r#"{"solver": {"tolerance": 0}}"#, rigmo::Tolerance::Fixed(0.0)),
-            ("d.json", r#"{"solver": {"tolerance": "AUTO"}}"#, rigmo::Tolerance::Auto),
-        ];
-        for (name, text, expected) in cases {
-            let p = dir.join(name);
-            std::fs::write(&p, text).unwrap();
-            let s = Settings::load(&p).unwrap();
-            assert_eq!(s.solver.tolerance, expected, "{name}");
-            assert_eq!(toml::from_str::<Settings>(&s.to_toml()).unwrap(), s, "{name} prints and reads back");
+        for (name, text, expected) in [
+            ("a.toml", "[solver]\niterations = 250\n", Iterations::Fixed(250)),
+            ("b.toml", "[solver]\niterations = \"auto\"\n", Iterations::Auto),
+            ("c.json", r#"{"solver": {"iterations": 0}}"#, Iterations::Fixed(0)),
+            ("d.json", r#"{"solver": {"iterations": "auto"}}"#, Iterations::Auto),
+        ] {
+            assert_eq!(load_checked(&dir, name, text).solver.iterations, expected, "{name}");
+        }
+        for (name, text, expected) in [
+            ("e.toml", "[solver]\ntolerance = 0.0005\n", Tolerance::Fixed(0.0005)),
+            ("f.toml", "[solver]\ntolerance = \"auto\"\n", Tolerance::Auto),
+            ("g.json", r#"{"solver": {"tolerance": 0}}"#, Tolerance::Fixed(0.0)),
+            ("h.json", r#"{"solver": {"tolerance": "AUTO"}}"#, Tolerance::Auto),
+        ] {
+            assert_eq!(load_checked(&dir, name, text).solver.tolerance, expected, "{name}");
         }
         for (name, text, named) in [
-            ("e.toml", "[solver]\ntolerance = -0.1\n", "-0.1"),
-            ("f.toml", "[solver]\ntolerance = \"small\"\n", "small"),
+            ("i.toml", "[solver]\ntolerance = -0.1\n", "-0.1"),
+            ("j.toml", "[solver]\ntolerance = \"small\"\n", "small"),
         ] {
             let p = dir.join(name);
             std::fs::write(&p, text).unwrap();
