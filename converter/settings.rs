@@ -170,9 +170,15 @@ mod tests {
         std::fs::write(&p, "formats = [\"fbx\"]\n").unwrap();
         let e = Settings::load(&p).unwrap_err().to_string();
         assert!(e.contains("fbx"), "{e}");
-        std::fs::write(&p, "[solver]\niterations = \"many\"\n").unwrap();
-        let e = Settings::load(&p).unwrap_err().to_string();
-        assert!(e.contains("many"), "{e}");
+        for (text, named) in [
+            ("[solver]\niterations = \"many\"\n", "many"),
+            ("[solver]\ntolerance = -0.1\n", "-0.1"),
+            ("[solver]\ntolerance = \"small\"\n", "small"),
+        ] {
+            std::fs::write(&p, text).unwrap();
+            let e = Settings::load(&p).unwrap_err().to_string();
+            assert!(e.contains(named), "{text}: {e}");
+        }
         std::fs::remove_dir_all(&dir).unwrap();
     }
 
@@ -205,15 +211,6 @@ mod tests {
             ("h.json", r#"{"solver": {"tolerance": "AUTO"}}"#, Tolerance::Auto),
         ] {
             assert_eq!(load_checked(&dir, name, text).solver.tolerance, expected, "{name}");
-        }
-        for (name, text, named) in [
-            ("i.toml", "[solver]\ntolerance = -0.1\n", "-0.1"),
-            ("j.toml", "[solver]\ntolerance = \"small\"\n", "small"),
-        ] {
-            let p = dir.join(name);
-            std::fs::write(&p, text).unwrap();
-            let e = Settings::load(&p).unwrap_err().to_string();
-            assert!(e.contains(named), "{name}: {e}");
         }
         std::fs::remove_dir_all(&dir).unwrap();
     }
