@@ -92,7 +92,7 @@ pub fn asset_report(
             "iterations": c.solve.iterations, "iteration_limit": c.solve.iteration_limit, "tolerance": c.solve.tolerance,
             "coarse": {"vertices": c.solve.coarse_vertices, "iterations": c.solve.coarse_iterations},
             "set_aside": {"starts": c.solve.set_aside_starts, "iterations": c.solve.set_aside_iterations},
-            "rest": {"iterations": c.solve.rest_iterations, "e_rms": c.solve.rest_e_rms, "moved": c.solve.rest_moved},
+            "rest": {"iterations": c.solve.rest_iterations, "limit": c.solve.rest_limit, "e_rms": c.solve.rest_e_rms, "moved": c.solve.rest_moved},
             "e_rms_history": c.solve.e_rms_history,
         },
         "metrics": c.metrics,

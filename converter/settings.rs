@@ -174,6 +174,7 @@ mod tests {
             ("[solver]\niterations = \"many\"\n", "many"),
             ("[solver]\ntolerance = -0.1\n", "-0.1"),
             ("[solver]\ntolerance = \"small\"\n", "small"),
+            ("[solver]\nrest_iterations = \"all\"\n", "all"),
         ] {
             std::fs::write(&p, text).unwrap();
             let e = Settings::load(&p).unwrap_err().to_string();
@@ -192,7 +193,7 @@ mod tests {
     }
 
     #[test]
-    fn iterations_and_tolerance_read_as_a_number_or_auto_in_toml_and_json() {
+    fn iterations_rest_iterations_and_tolerance_read_as_a_number_or_auto_in_toml_and_json() {
         use rigmo::{Iterations, Tolerance};
         let dir = std::env::temp_dir().join(format!("rigmo-settings-auto-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
@@ -203,6 +204,12 @@ mod tests {
             ("d.json", r#"{"solver": {"iterations": "auto"}}"#, Iterations::Auto),
         ] {
             assert_eq!(load_checked(&dir, name, text).solver.iterations, expected, "{name}");
+        }
+        for (name, text, expected) in [
+            ("i.toml", "[solver]\nrest_iterations = 0\n", Iterations::Fixed(0)),
+            ("j.json", r#"{"solver": {"rest_iterations": "auto"}}"#, Iterations::Auto),
+        ] {
+            assert_eq!(load_checked(&dir, name, text).solver.rest_iterations, expected, "{name}");
         }
         for (name, text, expected) in [
             ("e.toml", "[solver]\ntolerance = 0.0005\n", Tolerance::Fixed(0.0005)),

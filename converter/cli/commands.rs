@@ -186,9 +186,9 @@ pub struct SettingsArgs {
     /// Each solver iteration first carries the bone tracks up to this many times their last step further (each bone about its weighted rest centroid), then solves weights and tracks from there; an iteration that ends worse is undone and the factor halved (each one that does not doubles it back). Against 0: E_RMS 0.88× in geometric mean over 10 shared sequences, 0.83× over five 8,000-40,000-vertex caches. 0 turns it off. [default: 1]
     #[arg(long, value_name = "FACTOR")]
     pub extrapolation: Option<f64>,
-    /// After the alternation, rounds of moving each vertex's bind position to where its skinned trajectory best follows the input, then weight and transform steps, until a round gains less than --tolerance --patience times. The file's mesh is then that bind pose, not the first frame (the report's solver.rest.moved says how far it moved). 0 keeps the first frame as the bind pose. [default: 100]
-    #[arg(long, value_name = "N")]
-    pub rest_iterations: Option<usize>,
+    /// After the alternation, rounds of moving each vertex's bind position to where its skinned trajectory best follows the input, then weight and transform steps, until a round gains less than --tolerance --patience times. The file's mesh is then that bind pose, not the first frame (the report's solver.rest.moved says how far it moved). 0 keeps the first frame as the bind pose; auto allows as many rounds as the alternation's iteration bound (each costs about one iteration). [default: auto]
+    #[arg(long, value_name = "N|auto")]
+    pub rest_iterations: Option<rigmo::Iterations>,
     /// Each bind-pose round first carries the tracks up to this many times their last round's step further, as --extrapolation does for the alternation; a round that ends worse is undone. Lower error, but the bind pose moves further from the first frame: against 0 on 10 shared sequences, E_RMS 0.95× in geometric mean for 1.05× the time, with the bind positions moved up to 1.5% of the diagonal instead of 0.25% (README). 0 keeps the rounds plain. [default: 0]
     #[arg(long, value_name = "FACTOR")]
     pub rest_extrapolation: Option<f64>,

@@ -263,7 +263,7 @@ fn sixteen_bones() -> rigmo::SolverConfig {
 #[test]
 fn the_file_stores_the_bind_pose_the_rig_was_fitted_to() -> anyhow::Result<()> {
     let mesh = flag_md2()?;
-    let run = |rest_iterations: usize| {
+    let run = |rest_iterations: rigmo::Iterations| {
         let solver = rigmo::SolverConfig {
             rest_iterations,
             ..sixteen_bones()
@@ -285,13 +285,13 @@ fn the_file_stores_the_bind_pose_the_rig_was_fitted_to() -> anyhow::Result<()> {
     };
     let as_f32 = |rest: &[glam::DVec3]| -> Vec<[f32; 3]> { rest.iter().map(|p| [p.x as f32, p.y as f32, p.z as f32]).collect() };
     // With no bind-pose rounds the file's mesh is the input's first frame, bit for bit.
-    let kept = run(0)?;
+    let kept = run(rigmo::Iterations::Fixed(0))?;
     assert_eq!((kept.solve.rest_iterations, kept.solve.rest_moved), (0, 0.0));
     let glb = write_glb(&mesh, &kept.rest, &kept.rig, &GltfOptions::default());
     assert_eq!(positions(&glb)?, mesh.rest());
     // With them, it is the bind pose the rig was fitted to, and the file plays back at the
-    // error convert measured, which is below the first frame's.
-    let moved = run(100)?;
+    // error convert measured, which is below the first frame's (the default rounds).
+    let moved = run(rigmo::Iterations::Auto)?;
     assert!(moved.solve.rest_iterations > 0 && moved.solve.rest_moved > 0.0, "{:?}", moved.solve);
     let glb = write_glb(&mesh, &moved.rest, &moved.rig, &GltfOptions::default());
     let stored = positions(&glb)?;

@@ -62,8 +62,9 @@ pub struct SolverConfig {
     /// along their last step ([`Momentum`]); 0 turns it off.
     pub extrapolation: f64,
     /// Most rounds of bind-pose, weight and transform steps after the alternation
-    /// ([`rest::refine`]); 0 keeps the first frame as the bind pose.
-    pub rest_iterations: usize,
+    /// ([`rest::refine`]); `Auto` allows as many as the full-mesh alternation's bound
+    /// ([`SolverConfig::rest_limit`]), and `Fixed(0)` keeps the first frame as the bind pose.
+    pub rest_iterations: Iterations,
     /// Largest factor by which each bind-pose round first carries the tracks along their
     /// last round's step ([`rest::refine`]); 0, the default, keeps the rounds plain.
     pub rest_extrapolation: f64,
@@ -93,9 +94,24 @@ impl Default for SolverConfig {
             pilot_iterations: 5,
             coarse_vertices: coarse::DEFAULT_COARSE_VERTICES,
             extrapolation: DEFAULT_EXTRAPOLATION,
-            rest_iterations: DEFAULT_REST_ITERATIONS,
+            rest_iterations: Iterations::Auto,
             rest_extrapolation: 0.0,
             tries: 1,
+        }
+    }
+}
+
+impl SolverConfig {
+    /// The most bind-pose rounds for a sequence whose full-mesh alternation was bound to
+    /// `iteration_limit` iterations. `Auto` gives the rounds that same bound: each round
+    /// costs about one full-mesh iteration, so they at most double the alternation's time,
+    /// and the rounds stop at the same tolerance, which the auto level sets from that bound.
+    /// A fixed 100 (the default before v0.14.0) stopped most rounds of long solves at the
+    /// bound while they still gained (session-23 note on issue 6).
+    pub fn rest_limit(&self, iteration_limit: usize) -> usize {
+        match self.rest_iterations {
+            Iterations::Fixed(n) => n,
+            Iterations::Auto => iteration_limit,
         }
     }
 }
@@ -379,8 +395,10 @@ pub struct SolveReport {
     pub e_rms_history: Vec<f64>,
     /// Rounds of the bind-pose refinement after the alternation ([`rest::refine`]), the
     /// E_RMS they ended at, and the farthest any bind position moved from the first
-    /// frame, as a fraction of its bounding-box diagonal.
+    /// frame, as a fraction of its bounding-box diagonal; `rest_limit` is the bound the
+    /// rounds were held to ([`SolverConfig::rest_limit`]).
     pub rest_iterations: usize,
+    pub rest_limit: usize,
     pub rest_e_rms: f64,
     pub rest_moved: f64,
     /// The seed of the solve whose rig was kept (`SolverConfig::seed`, or a later one of
@@ -740,7 +758,12 @@ fn finish(
     report.bones_reseeded = state.reseeded;
     // No iterations asked for means the start's own rig (the network's, for one): its
     // weights stay as they are, and so does the bind pose.
-    let rounds = if report.iteration_limit == 0 { 0 } else { cfg.rest_iterations };
+    let rounds = if report.iteration_limit == 0 {
+        0
+    } else {
+        cfg.rest_limit(report.iteration_limit)
+    };
+    report.rest_limit = rounds;
     let refined = rest::refine(
         seq,
         cfg,
@@ -1035,9 +1058,6 @@ pub const DEFAULT_EXTRAPOLATION: f64 = 1.0;
 
 /// Most [`SolverConfig::tries`] accepted: each is a whole solve.
 pub const MAX_TRIES: usize = 64;
-
-/// The default [`SolverConfig::rest_iterations`].
-pub const DEFAULT_REST_ITERATIONS: usize = 100;
 
 /// Largest [`SolverConfig::extrapolation`] accepted: beyond it nearly every
 /// extrapolated iteration would be undone.

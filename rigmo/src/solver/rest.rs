@@ -282,7 +282,7 @@ mod tests {
         SolverConfig {
             bones: 3,
             iterations: super::super::Iterations::Fixed(30),
-            rest_iterations: 0,
+            rest_iterations: super::super::Iterations::Fixed(0),
             ..Default::default()
         }
     }
@@ -398,7 +398,7 @@ mod tests {
     fn a_solve_of_no_iterations_keeps_the_first_frame_as_the_bind_pose() {
         let (rest, frames) = bending_cylinder(3, 10);
         let seq = Sequence::new(&rest, &frames).unwrap();
-        let solve = |iterations: usize, rest_iterations: usize| {
+        let solve = |iterations: usize, rest_iterations: super::super::Iterations| {
             let cfg = SolverConfig {
                 bones: 2,
                 iterations: super::super::Iterations::Fixed(iterations),
@@ -406,22 +406,37 @@ mod tests {
                 ..Default::default()
             };
             let mut rounds_heard = 0;
+            let mut bound_heard = None;
             let mut listen = |p: super::super::Progress| {
                 if let super::super::Progress::BindPose { round, of, .. } = p {
                     rounds_heard += 1;
-                    assert_eq!((round, of), (rounds_heard, rest_iterations));
+                    assert_eq!(round, rounds_heard);
+                    bound_heard = Some(of);
                 }
             };
             let (rig, report) = super::super::solve(&seq, &cfg, &mut listen).unwrap();
-            // Every round is reported to the progress callback.
+            // Every round is reported to the progress callback, with the bound they had.
             assert_eq!(rounds_heard, report.rest_iterations);
+            assert!(
+                bound_heard.is_none() || bound_heard == Some(report.rest_limit),
+                "{bound_heard:?} {report:?}"
+            );
             (rig, report)
         };
-        let (rig, report) = solve(0, 20);
-        assert_eq!((rig.rest, report.rest_iterations, report.rest_moved), (None, 0, 0.0));
-        let (rig, report) = solve(5, 0);
-        assert_eq!((rig.rest, report.rest_iterations), (None, 0));
-        let (rig, report) = solve(5, 20);
+        use super::super::Iterations::{Auto, Fixed};
+        let (rig, report) = solve(0, Fixed(20));
+        assert_eq!(
+            (rig.rest, report.rest_iterations, report.rest_limit, report.rest_moved),
+            (None, 0, 0, 0.0)
+        );
+        let (rig, report) = solve(5, Fixed(0));
+        assert_eq!((rig.rest, report.rest_iterations, report.rest_limit), (None, 0, 0));
+        // Automatic rounds have the alternation's bound.
+        let (_, report) = solve(7, Auto);
+        assert_eq!(report.rest_limit, 7);
+        assert!(report.rest_iterations > 0 && report.rest_iterations <= 7, "{report:?}");
+        let (rig, report) = solve(5, Fixed(20));
+        assert_eq!(report.rest_limit, 20);
         assert!(report.rest_iterations > 0 && report.rest_moved > 0.0, "{report:?}");
         assert!(rig.rest.is_some());
         assert!(report.rest_e_rms < *report.e_rms_history.last().unwrap());
