@@ -197,19 +197,23 @@ mod tests {
         use rigmo::{Iterations, Tolerance};
         let dir = std::env::temp_dir().join(format!("rigmo-settings-auto-{}", std::process::id()));
         std::fs::create_dir_all(&dir).unwrap();
-        for (name, text, expected) in [
-            ("a.toml", "[solver]\niterations = 250\n", Iterations::Fixed(250)),
-            ("b.toml", "[solver]\niterations = \"auto\"\n", Iterations::Auto),
-            ("c.json", r#"{"solver": {"iterations": 0}}"#, Iterations::Fixed(0)),
-            ("d.json", r#"{"solver": {"iterations": "auto"}}"#, Iterations::Auto),
+        // Both iteration bounds are an `Iterations`: one table reads either field.
+        let bound = |s: &Settings| s.solver.iterations;
+        let rest_bound = |s: &Settings| s.solver.rest_iterations;
+        for (name, text, field, expected) in [
+            (
+                "a.toml",
+                "[solver]\niterations = 250\n",
+                bound as fn(&Settings) -> Iterations,
+                Iterations::Fixed(250),
+            ),
+            ("b.toml", "[solver]\niterations = \"auto\"\n", bound, Iterations::Auto),
+            ("c.json", r#"{"solver": {"iterations": 0}}"#, bound, Iterations::Fixed(0)),
+            ("d.json", r#"{"solver": {"iterations": "auto"}}"#, bound, Iterations::Auto),
+            ("i.toml", "[solver]\nrest_iterations = 0\n", rest_bound, Iterations::Fixed(0)),
+            ("j.json", r#"{"solver": {"rest_iterations": "auto"}}"#, rest_bound, Iterations::Auto),
         ] {
-            assert_eq!(load_checked(&dir, name, text).solver.iterations, expected, "{name}");
-        }
-        for (name, text, expected) in [
-            ("i.toml", "[solver]\nrest_iterations = 0\n", Iterations::Fixed(0)),
-            ("j.json", r#"{"solver": {"rest_iterations": "auto"}}"#, Iterations::Auto),
-        ] {
-            assert_eq!(load_checked(&dir, name, text).solver.rest_iterations, expected, "{name}");
+            assert_eq!(field(&load_checked(&dir, name, text)), expected, "{name}");
         }
         for (name, text, expected) in [
             ("e.toml", "[solver]\ntolerance = 0.0005\n", Tolerance::Fixed(0.0005)),
