@@ -13,7 +13,7 @@ use rigmo::dit::train::{batch_losses, new_dit, DitTrainConfig, DitTrainer};
 use rigmo::dit::{DitConfig, MotionDit, Variant};
 use rigmo::math::Rigid;
 use rigmo::metrics::{chamfer_frame, chamfer_normalisation};
-use rigmo::network::data::{generate_sequence_at, prepare_window, Rng, Surface, Window};
+use rigmo::network::data::{generate_sequence_at, prepare_window, Rng, Surface, Window, DEFAULT_MAX_PARTS};
 use rigmo::network::infer::influences_from_bones;
 use rigmo::network::RigMoVae;
 use rigmo::skinning::Influences;
@@ -71,7 +71,7 @@ fn generated_windows(vae: &RigMoVae, count: usize, seed: u64) -> Vec<Window> {
         .map(|_| {
             let tempo = (tempo_rng.uniform() * 32f64.ln()).exp() / 32.0;
             prepare_window(
-                &generate_sequence_at(&mut rng, cfg.points, cfg.frames, tempo),
+                &generate_sequence_at(&mut rng, cfg.points, cfg.frames, tempo, DEFAULT_MAX_PARTS),
                 cfg.points,
                 Surface::Points,
                 cfg,

@@ -4,7 +4,7 @@
 
 use crate::commands::progress_bar;
 use clap::Args;
-use rigmo::network::data::{generate_sequence, generate_sequence_at, prepare_window, Rng, Surface, Window};
+use rigmo::network::data::{generate_sequence, generate_sequence_at, prepare_window, Rng, Surface, Window, DEFAULT_MAX_PARTS};
 use rigmo::network::train::{evaluate, TrainConfig, Trainer};
 use rigmo::network::Config;
 use rigmo_converter::readers::{self, ReadOptions};
@@ -54,6 +54,10 @@ pub struct TrainArgs {
     /// network larger motion.
     #[arg(long, default_value_t = 1, value_name = "MAX_STRIDE")]
     pub max_stride: usize,
+    /// Most capsules of a generated training figure (each has 2..=MAX_PARTS, uniformly);
+    /// the validation figures keep the default, so logs stay comparable.
+    #[arg(long, default_value_t = DEFAULT_MAX_PARTS, value_name = "MAX_PARTS")]
+    pub max_parts: usize,
     /// Generated validation windows (a fixed seed, never trained on).
     #[arg(long, default_value_t = 16)]
     pub validation: usize,
@@ -154,6 +158,9 @@ pub fn run(args: TrainArgs) -> Result<i32, ConvertError> {
     if args.max_stride == 0 {
         return Err(bad("max-stride", "must be at least 1".into()));
     }
+    if !(2..=64).contains(&args.max_parts) {
+        return Err(bad("max-parts", format!("{}: must be in 2..=64", args.max_parts)));
+    }
     let caches = read_caches(&args.data, cfg.frames)?;
     let tcfg = TrainConfig {
         steps: args.steps,
@@ -199,7 +206,7 @@ pub fn run(args: TrainArgs) -> Result<i32, ConvertError> {
             1.0
         };
         prepare_window(
-            &generate_sequence_at(rng, cfg.points, cfg.frames, tempo),
+            &generate_sequence_at(rng, cfg.points, cfg.frames, tempo, args.max_parts),
             cfg.points,
             Surface::Points,
             &cfg,

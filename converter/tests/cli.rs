@@ -213,7 +213,7 @@ fn trains_on_caches_at_strides_and_generated_figures_at_tempos() {
             .output()
             .unwrap()
     };
-    let o = train(&["--tempo-min", "0.25", "--max-stride", "3"]);
+    let o = train(&["--tempo-min", "0.25", "--max-stride", "3", "--max-parts", "16"]);
     assert!(o.status.success(), "{}", String::from_utf8_lossy(&o.stderr));
     let log = std::fs::read_to_string(d.join("m.log.jsonl")).unwrap();
     let losses: Vec<f64> = log
@@ -222,7 +222,13 @@ fn trains_on_caches_at_strides_and_generated_figures_at_tempos() {
         .collect();
     assert_eq!(losses.len(), 4);
     assert!(losses.iter().all(|l| l.is_finite() && *l > 0.0), "{losses:?}");
-    for (flag, value) in [("--tempo-min", "0"), ("--tempo-min", "1.5"), ("--max-stride", "0")] {
+    for (flag, value) in [
+        ("--tempo-min", "0"),
+        ("--tempo-min", "1.5"),
+        ("--max-stride", "0"),
+        ("--max-parts", "1"),
+        ("--max-parts", "65"),
+    ] {
         let o = train(&[flag, value]);
         assert_eq!(o.status.code(), Some(2), "{flag} {value}");
         assert!(

@@ -250,20 +250,26 @@ impl Rng {
     }
 }
 
+/// Most capsules of a generated figure by default ([`generate_sequence`]): the shipped
+/// weights were trained on figures of 2-8.
+pub const DEFAULT_MAX_PARTS: usize = 8;
+
 /// A random articulated figure animated over `frames` frames: [T, N, 3] frame-major.
-/// A kinematic tree of 2-8 capsules (random lengths, radii, branching), points sampled on
+/// A kinematic tree of 2-[`DEFAULT_MAX_PARTS`] capsules (random lengths, radii, branching), points sampled on
 /// their surfaces, smooth skinning by distance to each segment, sinusoidal joint rotations,
 /// root rotation and drift, and a small per-point wobble.
 pub fn generate_sequence(rng: &mut Rng, points: usize, frames: usize) -> Vec<[f32; 3]> {
-    generate_sequence_at(rng, points, frames, 1.0)
+    generate_sequence_at(rng, points, frames, 1.0, DEFAULT_MAX_PARTS)
 }
 
-/// As [`generate_sequence`], with the motion's clock scaled by `tempo`: at 1 the window
-/// spans 0.5-3 cycles of each joint; real 30 fps captures move far less per frame, so the
-/// Motion-DiT trains on a spread of tempos.
-pub fn generate_sequence_at(rng: &mut Rng, points: usize, frames: usize, tempo: f64) -> Vec<[f32; 3]> {
+/// As [`generate_sequence`], with the motion's clock scaled by `tempo` and 2-`max_parts`
+/// capsules (at least 2). At a tempo of 1 the window spans 0.5-3 cycles of each joint;
+/// real 30 fps captures move far less per frame, so the Motion-DiT trains on a spread of
+/// tempos. A figure of eight parts leaves most of the network's K bones nothing to do but
+/// share pieces that move as one, where a character has 15-30 parts.
+pub fn generate_sequence_at(rng: &mut Rng, points: usize, frames: usize, tempo: f64, max_parts: usize) -> Vec<[f32; 3]> {
     use glam::{DQuat, DVec3};
-    let bones = 2 + (rng.uniform() * 7.0) as usize;
+    let bones = 2 + (rng.uniform() * (max_parts.max(2) - 1) as f64) as usize;
     let mut start = vec![DVec3::ZERO; bones];
     let mut end = vec![DVec3::ZERO; bones];
     let mut parent = vec![usize::MAX; bones];
@@ -382,5 +388,30 @@ mod tests {
         // Every distinct position is taken before any copy.
         let first: Vec<[f32; 3]> = picked[..6].iter().map(|&i| points[i as usize]).collect();
         assert!(distinct.iter().all(|p| first.contains(p)), "{picked:?}");
+    }
+
+    #[test]
+    fn the_default_part_count_draws_the_figures_the_shipped_weights_were_trained_on() {
+        // A checksum of six figures from seed 11, taken before the part count became a
+        // parameter: `rigmo train` without --max-parts must draw the same figures, or the
+        // model card's commands would no longer reproduce its weights.
+        let mut rng = Rng::new(11);
+        let (mut sum, mut weighted) = (0.0f64, 0.0f64);
+        for _ in 0..6 {
+            let figure = generate_sequence_at(&mut rng, 64, 4, 1.0, DEFAULT_MAX_PARTS);
+            for (i, p) in figure.iter().enumerate() {
+                sum += p[0] as f64 + 2.0 * p[1] as f64 + 3.0 * p[2] as f64;
+                weighted += (i % 7) as f64 * p[0] as f64;
+            }
+        }
+        assert!((sum - 5.571884764e1).abs() < 1e-6, "{sum:.9e}");
+        assert!((weighted + 3.525231722e2).abs() < 1e-5, "{weighted:.9e}");
+        // More parts draw other figures from the same seed.
+        let mut a = Rng::new(11);
+        let mut b = Rng::new(11);
+        assert_ne!(
+            generate_sequence_at(&mut a, 64, 4, 1.0, 24),
+            generate_sequence_at(&mut b, 64, 4, 1.0, DEFAULT_MAX_PARTS)
+        );
     }
 }
