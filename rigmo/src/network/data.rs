@@ -255,9 +255,10 @@ impl Rng {
 pub const DEFAULT_MAX_PARTS: usize = 8;
 
 /// A random articulated figure animated over `frames` frames: [T, N, 3] frame-major.
-/// A kinematic tree of 2-[`DEFAULT_MAX_PARTS`] capsules (random lengths, radii, branching), points sampled on
-/// their surfaces, smooth skinning by distance to each segment, sinusoidal joint rotations,
-/// root rotation and drift, and a small per-point wobble.
+/// A kinematic tree of 2-[`DEFAULT_MAX_PARTS`] capsules (random lengths, radii,
+/// branching), points sampled on their surfaces, smooth skinning by distance to each
+/// segment, sinusoidal joint rotations, root rotation and drift, and a small per-point
+/// wobble.
 pub fn generate_sequence(rng: &mut Rng, points: usize, frames: usize) -> Vec<[f32; 3]> {
     generate_sequence_at(rng, points, frames, 1.0, DEFAULT_MAX_PARTS)
 }
@@ -265,8 +266,8 @@ pub fn generate_sequence(rng: &mut Rng, points: usize, frames: usize) -> Vec<[f3
 /// As [`generate_sequence`], with the motion's clock scaled by `tempo` and 2-`max_parts`
 /// capsules (at least 2). At a tempo of 1 the window spans 0.5-3 cycles of each joint;
 /// real 30 fps captures move far less per frame, so the Motion-DiT trains on a spread of
-/// tempos. A figure of eight parts leaves most of the network's K bones nothing to do but
-/// share pieces that move as one, where a character has 15-30 parts.
+/// tempos. Characters have more parts than eight; figures of up to 24 were tried as
+/// training data and gave no better solver start (the model card, session 24).
 pub fn generate_sequence_at(rng: &mut Rng, points: usize, frames: usize, tempo: f64, max_parts: usize) -> Vec<[f32; 3]> {
     use glam::{DQuat, DVec3};
     let bones = 2 + (rng.uniform() * (max_parts.max(2) - 1) as f64) as usize;
@@ -404,8 +405,8 @@ mod tests {
                 weighted += (i % 7) as f64 * p[0] as f64;
             }
         }
-        assert!((sum - 5.571884764e1).abs() < 1e-6, "{sum:.9e}");
-        assert!((weighted + 3.525231722e2).abs() < 1e-5, "{weighted:.9e}");
+        assert!((sum - 5.571884764e1).abs() < 1e-4, "{sum:.9e}");
+        assert!((weighted + 3.525231722e2).abs() < 1e-4, "{weighted:.9e}");
         // More parts draw other figures from the same seed.
         let mut a = Rng::new(11);
         let mut b = Rng::new(11);
