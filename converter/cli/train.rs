@@ -4,7 +4,9 @@
 
 use crate::commands::progress_bar;
 use clap::Args;
-use rigmo::network::data::{generate_sequence, generate_sequence_at, prepare_window, Rng, Surface, Window, DEFAULT_MAX_PARTS};
+use rigmo::network::data::{
+    generate_sequence, generate_sequence_at, prepare_window, Rng, Surface, Window, DEFAULT_MAX_PARTS, MAX_PARTS_LIMIT,
+};
 use rigmo::network::train::{evaluate, TrainConfig, Trainer};
 use rigmo::network::Config;
 use rigmo_converter::readers::{self, ReadOptions};
@@ -158,8 +160,8 @@ pub fn run(args: TrainArgs) -> Result<i32, ConvertError> {
     if args.max_stride == 0 {
         return Err(bad("max-stride", "must be at least 1".into()));
     }
-    if !(2..=64).contains(&args.max_parts) {
-        return Err(bad("max-parts", format!("{}: must be in 2..=64", args.max_parts)));
+    if !(2..=MAX_PARTS_LIMIT).contains(&args.max_parts) {
+        return Err(bad("max-parts", format!("{}: must be in 2..={MAX_PARTS_LIMIT}", args.max_parts)));
     }
     let caches = read_caches(&args.data, cfg.frames)?;
     let tcfg = TrainConfig {

@@ -254,6 +254,10 @@ impl Rng {
 /// weights were trained on figures of 2-8.
 pub const DEFAULT_MAX_PARTS: usize = 8;
 
+/// Most capsules a generated figure may have: at the `cpu` config's 256 points, four
+/// surface samples per capsule, below which a part is no longer a shape.
+pub const MAX_PARTS_LIMIT: usize = 64;
+
 /// A random articulated figure animated over `frames` frames: [T, N, 3] frame-major.
 /// A kinematic tree of 2-[`DEFAULT_MAX_PARTS`] capsules (random lengths, radii,
 /// branching), points sampled on their surfaces, smooth skinning by distance to each
