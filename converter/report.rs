@@ -90,7 +90,10 @@ pub fn asset_report(
         "solver": {
             "seed": c.solve.seed,
             "iterations": c.solve.iterations, "iteration_limit": c.solve.iteration_limit, "tolerance": c.solve.tolerance,
-            "coarse": {"vertices": c.solve.coarse_vertices, "iterations": c.solve.coarse_iterations},
+            "coarse": {
+                "vertices": c.solve.coarse_vertices, "iterations": c.solve.coarse_iterations,
+                "e_rms": c.solve.coarse_e_rms, "picked": c.solve.coarse_picked,
+            },
             "set_aside": {"starts": c.solve.set_aside_starts, "iterations": c.solve.set_aside_iterations},
             "rest": {"iterations": c.solve.rest_iterations, "limit": c.solve.rest_limit, "e_rms": c.solve.rest_e_rms, "moved": c.solve.rest_moved},
             "e_rms_history": c.solve.e_rms_history,

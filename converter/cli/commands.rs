@@ -183,6 +183,9 @@ pub struct SettingsArgs {
     /// Meshes with more than twice this many vertices are searched on this many first (spread by farthest point sampling; at least 16 per requested bone), and the whole mesh is refined from that rig (on five meshes of 8,640-40,000 vertices: 8-15% lower E_RMS in geometric mean, for 1.19-1.34× the time). The progress bar counts the coarse search and the refinement separately. 0 searches at full resolution. [default: 3000]
     #[arg(long, value_name = "N")]
     pub coarse_vertices: Option<usize>,
+    /// Coarse searches run on that subsample, each from its own seed (the first --seed, the others hashes of it); the one that ends at the lowest E_RMS on the subsample is refined on the whole mesh. Against 1 on six meshes of 8,640-41,154 vertices at seeds 0-2: E_RMS 0.976× in geometric mean (as low as 0.80×, as high as 1.07×) for 1.34-1.38× the time. 1 gives v0.14.0's bytes. [default: 2]
+    #[arg(long, value_name = "N")]
+    pub coarse_tries: Option<usize>,
     /// Each solver iteration first carries the bone tracks up to this many times their last step further (each bone about its weighted rest centroid), then solves weights and tracks from there; an iteration that ends worse is undone and the factor halved (each one that does not doubles it back). Against 0: E_RMS 0.88× in geometric mean over 10 shared sequences, 0.83× over five 8,000-40,000-vertex caches. 0 turns it off. [default: 1]
     #[arg(long, value_name = "FACTOR")]
     pub extrapolation: Option<f64>,
@@ -246,6 +249,7 @@ impl SettingsArgs {
         take!(seed, s.solver.seed);
         take!(restarts, s.solver.restarts);
         take!(coarse_vertices, s.solver.coarse_vertices);
+        take!(coarse_tries, s.solver.coarse_tries);
         take!(extrapolation, s.solver.extrapolation);
         take!(rest_iterations, s.solver.rest_iterations);
         take!(rest_extrapolation, s.solver.rest_extrapolation);
@@ -941,13 +945,21 @@ fn run_convert(args: ConvertArgs) -> Result<i32, ConvertError> {
             rigmo::Iterations::Auto => rigmo::solver::AUTO_ITERATIONS_MIN,
         } as u64,
     );
-    // With --tries above 1, every message names the solve it belongs to.
+    // With --tries above 1, every message names the solve it belongs to, and with more
+    // than one coarse search, a coarse iteration names its search.
     let mut try_label = String::new();
+    let mut coarse_label = (String::new(), 0usize);
     let mut progress = |p: Progress| match p {
         Progress::Try { index, of, seed } => {
             try_label = format!("try {index}/{of} (seed {seed}): ");
+            coarse_label = (String::new(), 0);
             bar.set_position(0);
             bar.set_message(format!("{try_label}starting"));
+        }
+        Progress::CoarseSearch { index, of, vertices } => {
+            coarse_label = (format!("coarse search {index}/{of}: "), vertices);
+            bar.set_position(0);
+            bar.set_message(format!("{try_label}{}starting", coarse_label.0));
         }
         Progress::Clustering { clusters, target } => bar.set_message(format!("{try_label}clustering {clusters}/{target} parts")),
         Progress::Iteration {
@@ -959,7 +971,8 @@ fn run_convert(args: ConvertArgs) -> Result<i32, ConvertError> {
             // A coarse search and the full-mesh refinement after it each count from 1.
             bar.set_length(of as u64);
             bar.set_position(iteration as u64);
-            bar.set_message(format!("{try_label}solving on {vertices} vertices, E_RMS {e_rms:.4}"));
+            let coarse = if vertices == coarse_label.1 { coarse_label.0.as_str() } else { "" };
+            bar.set_message(format!("{try_label}{coarse}solving on {vertices} vertices, E_RMS {e_rms:.4}"));
         }
         Progress::BindPose { round, of, e_rms } => {
             bar.set_length(of as u64);

@@ -75,6 +75,8 @@ fn a_coarse_search_is_asked_for_and_reported() {
             "4",
             "--coarse-vertices",
             "70",
+            "--coarse-tries",
+            "3",
             "-q",
             "--report",
         ])
@@ -88,6 +90,13 @@ fn a_coarse_search_is_asked_for_and_reported() {
     assert_eq!(report["settings"]["solver"]["coarse_vertices"], 70);
     assert_eq!(report["solver"]["coarse"]["vertices"], 70);
     assert!(report["solver"]["coarse"]["iterations"].as_u64().unwrap() > 0);
+    assert_eq!(report["settings"]["solver"]["coarse_tries"], 3);
+    // The rig is exact on the subsample at the first of the three searches asked for, so
+    // the others do not run.
+    let searches = report["solver"]["coarse"]["e_rms"].as_array().unwrap();
+    assert_eq!(searches.len(), 1);
+    assert!(searches[0].as_f64().unwrap() <= 1e-4);
+    assert_eq!(report["solver"]["coarse"]["picked"], 0);
     assert!(report["metrics"]["e_rms"].as_f64().unwrap() < 0.05);
 }
 

@@ -19,6 +19,14 @@ use glam::DVec3;
 /// 0.9% worse in twice the time (session-11 note on issue 6).
 pub const DEFAULT_COARSE_VERTICES: usize = 3000;
 
+/// The default number of coarse searches ([`super::SolverConfig::coarse_tries`]). Against
+/// one, over six meshes of 8,640-41,154 vertices (three shared sequences subdivided, the
+/// 40,000-vertex bent sheet and the 10,000-vertex soft body of `tools/large_caches.py`)
+/// at seeds 0-2, E_RMS was 0.976× in geometric mean for 1.34-1.38× the time. The second
+/// search was kept in 8 of the 18 solves: 5 ended 1-20% lower, 3 ended 2-7% higher,
+/// since the subsample's error ranks the rigs imperfectly (session-26 note on issue 6).
+pub const DEFAULT_COARSE_TRIES: usize = 2;
+
 /// The fewest subsample vertices per requested bone. A subsample caps the bones the
 /// search can place (one per vertex at most), and each needs enough vertices to pin its
 /// motion and its blends with its neighbours: 3 vertices of a 160-vertex mesh left 2 of 32

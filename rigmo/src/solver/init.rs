@@ -449,11 +449,19 @@ fn split(seq: &Sequence, errors: &[f64], labels: &mut [u32], c: u32, new: u32, s
 /// (split rounds, exchange trials) within one clustering.
 const RESTART_SALT: u64 = 0x5EED_0000_0000_0001;
 const STEP_SALT: u64 = 0x5EED_0000_0000_0002;
+const COARSE_SALT: u64 = 0x5EED_0000_0000_0003;
 
 /// The seed of restart `restart` of a solve whose seed is `seed` ([`super::SolverConfig::seed`]):
 /// `seed` itself for the first, a hash of both for the others.
 pub fn restart_seed(seed: u64, restart: usize) -> u64 {
     derived_seed(seed, RESTART_SALT, restart as u64)
+}
+
+/// The seed of coarse search `index` ([`super::SolverConfig::coarse_tries`]) of a solve
+/// whose seed is `seed`: `seed` itself for the first, a hash of both for the others, so
+/// that they do not repeat the searches of whole tries with seeds `seed + 1`, ....
+pub fn coarse_seed(seed: u64, index: usize) -> u64 {
+    derived_seed(seed, COARSE_SALT, index as u64)
 }
 
 /// `seed` for index 0, otherwise a hash of seed, salt and index. Sums (`seed + index`, as

@@ -58,6 +58,10 @@ pub struct SolverConfig {
     /// full mesh is refined from that rig ([`coarse::subsample_size`]); 0 solves every
     /// sequence at full resolution.
     pub coarse_vertices: usize,
+    /// Coarse searches on that subsample, with seeds `seed` and then hashes of it
+    /// ([`init::coarse_seed`]); the one that ends at the lowest error on the subsample is
+    /// refined on the full mesh ([`coarse_search`]). Only large meshes run them.
+    pub coarse_tries: usize,
     /// Largest factor by which each alternation first carries the bone tracks further
     /// along their last step ([`Momentum`]); 0 turns it off.
     pub extrapolation: f64,
@@ -93,6 +97,7 @@ impl Default for SolverConfig {
             restarts: 3,
             pilot_iterations: 5,
             coarse_vertices: coarse::DEFAULT_COARSE_VERTICES,
+            coarse_tries: coarse::DEFAULT_COARSE_TRIES,
             extrapolation: DEFAULT_EXTRAPOLATION,
             rest_iterations: Iterations::Auto,
             rest_extrapolation: 0.0,
@@ -383,8 +388,13 @@ pub struct SolveReport {
     pub tolerance: f64,
     /// Vertices of the coarse search ([`coarse`]); 0 when the whole solve ran on all of them.
     pub coarse_vertices: usize,
-    /// Iterations of the coarse search, before the `iterations` on the full mesh.
+    /// Iterations of the coarse search whose rig was kept, before the `iterations` on the
+    /// full mesh.
     pub coarse_iterations: usize,
+    /// E_RMS on the subsample at the end of each coarse search ([`coarse_search`]), in
+    /// the order they ran (empty without one), and the index of the one kept.
+    pub coarse_e_rms: Vec<f64>,
+    pub coarse_picked: usize,
     /// Starts set aside by the halving that took over the rest of the bound after the
     /// picked one ended early ([`continue_set_aside`]; in the coarse search on a large
     /// mesh), and the iterations they ran. `iterations` and `e_rms_history` are those of
@@ -433,6 +443,14 @@ pub enum Progress {
         index: usize,
         of: usize,
         seed: u64,
+    },
+    /// Coarse search `index` (from 1) of `of` ([`SolverConfig::coarse_tries`]) on a
+    /// subsample of `vertices` vertices, sent only when there is more than one; its
+    /// iterations count from the beginning again.
+    CoarseSearch {
+        index: usize,
+        of: usize,
+        vertices: usize,
     },
 }
 
@@ -549,6 +567,10 @@ pub fn solve(seq: &Sequence, cfg: &SolverConfig, progress: &mut dyn FnMut(Progre
 /// A partition into `k` parts proposed as a start (labels, k), made only when needed.
 pub type Proposal<'a> = &'a mut dyn FnMut() -> Result<(Vec<u32>, usize), RigError>;
 
+/// A [`Proposal`] borrowed for less than its closure lives, so that several searches can
+/// use one in turn.
+type ProposalFor<'r, 'f> = &'r mut (dyn FnMut() -> Result<(Vec<u32>, usize), RigError> + 'f);
+
 /// As [`solve`], with a proposed partition (for example each vertex's strongest bone under
 /// the RigMo network) as one more start after the clustering restarts: it is refined as
 /// [`solve_from_labels`] refines it, runs the same pilot, and goes on only if it beats
@@ -586,20 +608,22 @@ pub fn solve_with_proposal(
     // 1-2 on a subsample, then 2 again on the full mesh from its rig.
     let sub = coarse::subsample(seq, size);
     let sub_seq = sub.sequence();
-    let coarse_state = match proposal {
+    let (coarse_state, coarse_e_rms, coarse_picked) = match proposal {
         Some(make) => {
             let mut on_subsample = || -> Result<(Vec<u32>, usize), RigError> {
                 let (labels, k) = make()?;
                 check_labels(seq, &labels, k)?;
                 Ok((sub.picked.iter().map(|&i| labels[i as usize]).collect(), k))
             };
-            search(&sub_seq, cfg, Some(&mut on_subsample), progress)?
+            coarse_search(&sub_seq, cfg, Some(&mut on_subsample), progress)?
         }
-        None => search(&sub_seq, cfg, None, progress)?,
+        None => coarse_search(&sub_seq, cfg, None, progress)?,
     };
     let report = SolveReport {
         coarse_vertices: sub_seq.vertices,
         coarse_iterations: coarse_state.iterations_done,
+        coarse_e_rms,
+        coarse_picked,
         set_aside_starts: coarse_state.set_aside.0,
         set_aside_iterations: coarse_state.set_aside.1,
         ..report
@@ -611,9 +635,71 @@ pub fn solve_with_proposal(
     Ok(finish(seq, cfg, state, report, k_req, diag, progress))
 }
 
+/// The searches of a coarse solve: `cfg.coarse_tries` of them on the subsample, the first
+/// with `cfg.seed` and the others with [`init::coarse_seed`]s, each a whole [`search`];
+/// the state of the lowest error (of equal ones, the first) is returned, with every
+/// search's E_RMS on the subsample and the kept one's index. A search ends in a local
+/// minimum that depends on its seed (seeds 0-2 of one large mesh ended 5-20% apart), and
+/// the error after a whole coarse search ranks them far better than the pilots inside one
+/// do, while on a large mesh it costs a fraction of the full-mesh refinement that follows.
+fn coarse_search(
+    sub_seq: &Sequence,
+    cfg: &SolverConfig,
+    proposal: Option<ProposalFor<'_, '_>>,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<(State, Vec<f64>, usize), RigError> {
+    let tries = cfg.coarse_tries.max(1);
+    let (n, t_count, diag) = (sub_seq.vertices, sub_seq.frame_count, sub_seq.diagonal());
+    // The proposal is made once, for the first search that asks for it.
+    let mut made: Option<(Vec<u32>, usize)> = None;
+    let mut cached = proposal.map(|make| {
+        let made = &mut made;
+        move || -> Result<(Vec<u32>, usize), RigError> {
+            if made.is_none() {
+                *made = Some(make()?);
+            }
+            Ok(made.clone().expect("made above"))
+        }
+    });
+    let mut errors = Vec::with_capacity(tries);
+    let mut best: Option<(State, usize)> = None;
+    for index in 0..tries {
+        if best
+            .as_ref()
+            .is_some_and(|(b, _)| crate::metrics::e_rms_from_sum(b.err, n, t_count, diag) <= EXACT_E_RMS)
+        {
+            break;
+        }
+        if tries > 1 {
+            progress(Progress::CoarseSearch {
+                index: index + 1,
+                of: tries,
+                vertices: n,
+            });
+        }
+        let cfg_try = SolverConfig {
+            seed: init::coarse_seed(cfg.seed, index),
+            ..cfg.clone()
+        };
+        let proposal = cached.as_mut().map(|f| f as ProposalFor<'_, '_>);
+        let state = search(sub_seq, &cfg_try, proposal, progress)?;
+        errors.push(crate::metrics::e_rms_from_sum(state.err, n, t_count, diag));
+        if best.as_ref().is_none_or(|(b, _)| state.err < b.err) {
+            best = Some((state, index));
+        }
+    }
+    let (state, picked) = best.expect("at least one coarse search");
+    Ok((state, errors, picked))
+}
+
 /// Steps 1-2 of a solve: the starts, their pilots and halving, and the alternation of the
 /// one carried on.
-fn search(seq: &Sequence, cfg: &SolverConfig, proposal: Option<Proposal>, progress: &mut dyn FnMut(Progress)) -> Result<State, RigError> {
+fn search(
+    seq: &Sequence,
+    cfg: &SolverConfig,
+    proposal: Option<ProposalFor<'_, '_>>,
+    progress: &mut dyn FnMut(Progress),
+) -> Result<State, RigError> {
     let n = seq.vertices;
     let t_count = seq.frame_count;
     let k_req = cfg.bones.min(n);
@@ -1354,6 +1440,12 @@ fn validate(cfg: &SolverConfig) -> Result<(), RigError> {
                 reason: format!("must be 0..={MAX_EXTRAPOLATION}"),
             });
         }
+    }
+    if !(1..=MAX_TRIES).contains(&cfg.coarse_tries) {
+        return Err(RigError::InvalidOption {
+            name: "coarse_tries",
+            reason: format!("must be 1..={MAX_TRIES}"),
+        });
     }
     if !(1..=MAX_TRIES).contains(&cfg.tries) {
         return Err(RigError::InvalidOption {

@@ -755,6 +755,66 @@ fn a_coarse_search_takes_the_proposal_on_its_subsample() {
 }
 
 #[test]
+fn coarse_tries_refine_the_search_that_ends_lowest() {
+    let (rest, frames) = bending_cylinder(6, 12);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let cfg = SolverConfig {
+        bones: 3,
+        iterations: Iterations::Fixed(60),
+        coarse_vertices: 120,
+        coarse_tries: 3,
+        ..Default::default()
+    };
+    let mut searches = Vec::new();
+    let (rig, report) = solve(&seq, &cfg, &mut |p| {
+        if let Progress::CoarseSearch { index, of, vertices } = p {
+            searches.push((index, of, vertices));
+        }
+    })
+    .unwrap();
+    assert_eq!(searches, vec![(1, 3, 120), (2, 3, 120), (3, 3, 120)]);
+    assert_eq!(report.coarse_e_rms.len(), 3);
+    let lowest = report.coarse_e_rms.iter().cloned().fold(f64::INFINITY, f64::min);
+    assert_eq!(report.coarse_e_rms[report.coarse_picked], lowest);
+    assert_eq!(report.coarse_e_rms.iter().position(|&e| e == lowest), Some(report.coarse_picked));
+    // The searches have their own seeds, so they do not all end alike.
+    assert!(
+        report.coarse_e_rms.iter().any(|&e| e != report.coarse_e_rms[0]),
+        "{:?}",
+        report.coarse_e_rms
+    );
+    // The first search is the one a single coarse search runs.
+    let single = SolverConfig {
+        coarse_tries: 1,
+        ..cfg.clone()
+    };
+    let mut events = 0;
+    let (one_rig, one) = solve(&seq, &single, &mut |p| {
+        events += matches!(p, Progress::CoarseSearch { .. }) as usize
+    })
+    .unwrap();
+    assert_eq!(events, 0);
+    assert_eq!(one.coarse_e_rms, vec![report.coarse_e_rms[0]]);
+    assert_eq!(one.coarse_picked, 0);
+    if report.coarse_picked == 0 {
+        assert_eq!(one_rig.influences, rig.influences);
+    }
+    // The proposal is made once for all the searches.
+    let mut asked = 0;
+    let mut propose = || {
+        asked += 1;
+        Ok((rest.iter().map(|p| (p.x.floor() as u32).min(2)).collect(), 3))
+    };
+    solve_with_proposal(&seq, &cfg, Some(&mut propose), &mut quiet).unwrap();
+    assert_eq!(asked, 1);
+    let none = SolverConfig { coarse_tries: 0, ..cfg };
+    assert!(matches!(
+        solve(&seq, &none, &mut quiet),
+        Err(RigError::InvalidOption { name: "coarse_tries", .. })
+    ));
+}
+
+#[test]
 fn a_swapped_bone_goes_where_the_error_is_not_where_one_vertex_is_worst() {
     // 200 vertices on a line: one outlier (vertex 10) with the largest single error, and a
     // stretch (150..170) whose vertices are each 10 times less bad but hold twice as much.
