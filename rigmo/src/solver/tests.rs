@@ -807,11 +807,16 @@ fn coarse_tries_refine_the_search_that_ends_lowest() {
     };
     solve_with_proposal(&seq, &cfg, Some(&mut propose), &mut quiet).unwrap();
     assert_eq!(asked, 1);
-    let none = SolverConfig { coarse_tries: 0, ..cfg };
-    assert!(matches!(
-        solve(&seq, &none, &mut quiet),
-        Err(RigError::InvalidOption { name: "coarse_tries", .. })
-    ));
+    for bad in [0, MAX_TRIES + 1] {
+        let refused = SolverConfig {
+            coarse_tries: bad,
+            ..cfg.clone()
+        };
+        assert!(matches!(
+            solve(&seq, &refused, &mut quiet),
+            Err(RigError::InvalidOption { name: "coarse_tries", .. })
+        ));
+    }
 }
 
 #[test]
