@@ -638,10 +638,12 @@ pub fn solve_with_proposal(
 /// The searches of a coarse solve: `cfg.coarse_tries` of them on the subsample, the first
 /// with `cfg.seed` and the others with [`init::coarse_seed`]s, each a whole [`search`];
 /// the state of the lowest error (of equal ones, the first) is returned, with every
-/// search's E_RMS on the subsample and the kept one's index. A search ends in a local
-/// minimum that depends on its seed (seeds 0-2 of one large mesh ended 5-20% apart), and
-/// the error after a whole coarse search ranks them far better than the pilots inside one
-/// do, while on a large mesh it costs a fraction of the full-mesh refinement that follows.
+/// search's E_RMS on the subsample and the kept one's index; once one is exact, no more
+/// run. A search ends in a local minimum that its seed decides (seeds 0-2 of six large
+/// caches ended up to 19% apart), and the error at the end of a whole search ranks them
+/// better than the short pilots inside one, though not perfectly: of 8 second searches
+/// kept over 18 solves, 3 ended worse on the full mesh (session-26 note on issue 6). On a
+/// large mesh a search costs a fraction of the full-mesh refinement that follows it.
 fn coarse_search(
     sub_seq: &Sequence,
     cfg: &SolverConfig,
@@ -1142,7 +1144,8 @@ const SWAP_LEVEL_STEP: f64 = 3.162_277_660_168_379_5; // √10
 /// sequences, 2 also 1.007× on the larger ones, in 1.28× the time.
 pub const DEFAULT_EXTRAPOLATION: f64 = 1.0;
 
-/// Most [`SolverConfig::tries`] accepted: each is a whole solve.
+/// Most [`SolverConfig::tries`] accepted (each is a whole solve), and most
+/// [`SolverConfig::coarse_tries`].
 pub const MAX_TRIES: usize = 64;
 
 /// Largest [`SolverConfig::extrapolation`] accepted: beyond it nearly every
