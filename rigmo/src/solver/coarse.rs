@@ -24,7 +24,9 @@ pub const DEFAULT_COARSE_VERTICES: usize = 3000;
 /// 40,000-vertex bent sheet and the 10,000-vertex soft body of `tools/large_caches.py`)
 /// at seeds 0-2, E_RMS was 0.976× in geometric mean for 1.34-1.38× the time. The second
 /// search was kept in 8 of the 18 solves: 5 ended 1-20% lower, 3 ended 2-7% higher,
-/// since the subsample's error ranks the rigs imperfectly (session-26 note on issue 6).
+/// since the subsample's error ranks the rigs imperfectly. Three more subdivided shared
+/// sequences at seeds 0-1 kept the geometric mean over all 24 solves at 0.976× (session-26
+/// note on issue 6).
 pub const DEFAULT_COARSE_TRIES: usize = 2;
 
 /// The fewest subsample vertices per requested bone. A subsample caps the bones the
