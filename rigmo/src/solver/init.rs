@@ -445,8 +445,9 @@ fn split(seq: &Sequence, errors: &[f64], labels: &mut [u32], c: u32, new: u32, s
     }
 }
 
-/// Told apart by [`derived_seed`]: the seeds of a solve's restarts, and those of the steps
-/// (split rounds, exchange trials) within one clustering.
+/// Told apart by [`derived_seed`]: the seeds of a solve's restarts, those of the steps
+/// (split rounds, exchange trials) within one clustering, and those of a large mesh's
+/// coarse searches ([`coarse_seed`]).
 const RESTART_SALT: u64 = 0x5EED_0000_0000_0001;
 const STEP_SALT: u64 = 0x5EED_0000_0000_0002;
 const COARSE_SALT: u64 = 0x5EED_0000_0000_0003;
