@@ -26,7 +26,8 @@ pub const DEFAULT_COARSE_VERTICES: usize = 3000;
 /// search was kept in 8 of the 18 solves: 5 ended 1-20% lower, 3 ended 2-7% higher,
 /// since the subsample's error ranks the rigs imperfectly. Three more subdivided shared
 /// sequences at seeds 0-1 kept the geometric mean over all 24 solves at 0.976× (session-26
-/// note on issue 6).
+/// note on issue 6). Ranking the searches by their subsample error after up to 100
+/// bind-pose rounds instead kept the same search on all of 7 of those meshes (session 27).
 pub const DEFAULT_COARSE_TRIES: usize = 2;
 
 /// The fewest subsample vertices per requested bone. A subsample caps the bones the
@@ -77,6 +78,14 @@ impl Subsample {
 /// vertex order often follows grid rows, and a stride then keeps whole columns and skips
 /// the rest (on a 200×200 sheet bent along its rows, a stride of 13 ended 2.3× worse).
 /// Deterministic: ties go to the lower index. O(N·count).
+///
+/// Every kept vertex counts once in the search, though on meshes of uneven density one
+/// may stand for 0.1-4 times the mean number of full-mesh vertices. Weighing each by
+/// that number in every sum of the search (errors, Procrustes sums, removal costs) ended
+/// 1.064× worse in geometric mean over nine meshes of 8,640-41,154 vertices: the few
+/// kept vertices of a dense region, weighed up, pin its bones to themselves, while
+/// counted once they act as a regulariser and the full-mesh refinement puts the density
+/// back (session-27 note on issue 6).
 pub(crate) fn subsample(seq: &Sequence, count: usize) -> Subsample {
     let n = seq.vertices;
     let count = count.clamp(1, n);
