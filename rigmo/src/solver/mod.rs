@@ -110,7 +110,7 @@ impl SolverConfig {
     /// The most bind-pose rounds for a sequence whose full-mesh alternation was bound to
     /// `iteration_limit` iterations. `Auto` gives the rounds that same bound: each round
     /// costs about one full-mesh iteration, so they at most double the alternation's time,
-    /// and the rounds stop at the same tolerance, which the auto level sets from that bound.
+    /// and the rounds stop at the tolerance of a bound of at least 1000 ([`rest::rest_tolerance`]).
     /// A fixed 100 (the default before v0.14.0) stopped most rounds of long solves at the
     /// bound while they still gained (session-23 note on issue 6).
     pub fn rest_limit(&self, iteration_limit: usize) -> usize {

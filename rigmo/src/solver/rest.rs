@@ -99,9 +99,25 @@ pub struct Refined {
     pub rounds: usize,
 }
 
+/// The bind-pose rounds' stall level: `cfg.tolerance` at an iteration bound of at least
+/// [`super::AUTO_ITERATIONS_MAX`] (1e-4 when automatic), not at the alternation's own
+/// bound. The alternation's level scales with its bound so that each bone layout gets
+/// time to settle before a bone is swapped; a round swaps nothing and never raises the
+/// error, so a slow gain is still worth its round, and `rounds` bounds them anyway. On a
+/// large mesh, whose bound is 100-450, the alternation's level stopped the rounds at
+/// 24-256 of them while they still gained. Against it (v0.15.0), `rigmo convert` at the
+/// defaults, seed 0, same run: E_RMS 0.982× in geometric mean over seven meshes of
+/// 8,640-41,154 vertices from `tools/large_caches.py`, every one lower (0.975-0.992×),
+/// for 1.14× the time, the farthest bind position moving up to 1.16% of the diagonal
+/// instead of 0.76%. A sequence whose bound is 1000 is unchanged (session-27 note on
+/// issue 6).
+pub fn rest_tolerance(cfg: &SolverConfig, vertices: usize, frames: usize) -> f64 {
+    cfg.tolerance
+        .at(cfg.iterations.limit(vertices, frames).max(super::AUTO_ITERATIONS_MAX))
+}
+
 /// Alternates bind-pose, weight and transform steps from a solved rig, at most `rounds`
-/// times, stopping where a round gains less than `cfg.tolerance` (relative, at the
-/// alternation's iteration bound: [`super::Tolerance::at`]) for
+/// times, stopping where a round gains less than [`rest_tolerance`] (relative) for
 /// `cfg.patience` rounds in a row. Every step minimises the error over its own unknowns,
 /// so the error never rises (the float32 rounding of the positions aside, which the best
 /// rig kept guards against). `influences` and `world` are updated to the best rig, whose
@@ -137,7 +153,7 @@ pub fn refine(
     // Σ|v − v̂|² of (rest, inf, wor): what an undone round goes back to.
     let mut err_now = err;
     let mut stalls = 0;
-    let tolerance = cfg.tolerance.at(cfg.iterations.limit(seq.vertices, seq.frame_count));
+    let tolerance = rest_tolerance(cfg, seq.vertices, seq.frame_count);
     while best.rounds < rounds && crate::metrics::e_rms_from_sum(best.err, seq.vertices, seq.frame_count, diag) > super::EXACT_E_RMS {
         let now = Sequence { rest: &rest, ..*seq };
         let world_before = momentum.on().then(|| wor.clone());
@@ -198,6 +214,30 @@ mod tests {
     use crate::metrics::e_rms_from_sum;
     use crate::skinning::skin_points_lbs;
     use crate::solver::synthetic::{bending_cylinder, random_motions};
+
+    #[test]
+    fn the_rounds_stall_at_the_level_of_a_long_bound() {
+        use crate::solver::{Iterations, Tolerance};
+        let auto = SolverConfig::default();
+        // A large sequence: the alternation's bound is 100 and its level 1e-3, the rounds'
+        // level that of 1000 iterations.
+        assert_eq!(auto.iterations.limit(40_000, 120), 100);
+        assert!((auto.tolerance.at(100) - 1e-3).abs() < 1e-15);
+        assert!((rest_tolerance(&auto, 40_000, 120) - 1e-4).abs() < 1e-15);
+        // A small one already has the bound of 1000, so nothing changes for it.
+        assert_eq!(rest_tolerance(&auto, 300, 100), auto.tolerance.at(1000));
+        // A bound above 1000 keeps its own, lower level; a fixed level is used as it is.
+        let long = SolverConfig {
+            iterations: Iterations::Fixed(4000),
+            ..SolverConfig::default()
+        };
+        assert!((rest_tolerance(&long, 40_000, 120) - 2.5e-5).abs() < 1e-15);
+        let fixed = SolverConfig {
+            tolerance: Tolerance::Fixed(0.003),
+            ..SolverConfig::default()
+        };
+        assert_eq!(rest_tolerance(&fixed, 40_000, 120), 0.003);
+    }
 
     /// Two bones per vertex with weights that vary along the cylinder, so that every
     /// vertex's normal matrix mixes two rotations.
