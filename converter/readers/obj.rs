@@ -1,5 +1,9 @@
 //! Wavefront OBJ: `v` positions and `f` faces (`a`, `a/b`, `a//c`, `a/b/c`, negative
-//! indices). Polygons are fan-triangulated; everything else is ignored.
+//! indices). Polygons are fan-triangulated; everything else is ignored. A line ending in
+//! `\` continues on the next, as the format allows (outside comments). Only `v` and `f` lines are read, and
+//! they are ASCII, so a UTF-8 byte-order mark is skipped and names or comments in another
+//! 8-bit encoding (an exporter's Latin-1 object names) are no reason to refuse the file;
+//! UTF-16 text is refused by name.
 
 use crate::ConvertError;
 use std::path::Path;
@@ -17,15 +21,19 @@ pub fn read_obj(path: &Path) -> Result<ObjMesh, ConvertError> {
 }
 
 pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<ObjMesh, ConvertError> {
-    let text = std::str::from_utf8(bytes).map_err(|e| ConvertError::Malformed {
-        path: path.to_path_buf(),
-        offset: e.valid_up_to() as u64,
-        expected: "UTF-8 text".into(),
-        found: "invalid byte sequence".into(),
-    })?;
+    if bytes.starts_with(&[0xff, 0xfe]) || bytes.starts_with(&[0xfe, 0xff]) {
+        return Err(ConvertError::Malformed {
+            path: path.to_path_buf(),
+            offset: 0,
+            expected: "ASCII or UTF-8 text".into(),
+            found: "a UTF-16 byte-order mark".into(),
+        });
+    }
+    let bytes = bytes.strip_prefix(&[0xef, 0xbb, 0xbf]).unwrap_or(bytes);
+    let text = String::from_utf8_lossy(bytes);
     let mut positions = Vec::new();
     let mut faces: Vec<(usize, Vec<i64>)> = Vec::new();
-    for (lineno, line) in text.lines().enumerate() {
+    for (lineno, line) in logical_lines(&text) {
         let line = line.split('#').next().unwrap_or("").trim();
         let mut parts = line.split_ascii_whitespace();
         match parts.next() {
@@ -79,6 +87,39 @@ pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<ObjMesh, ConvertError> {
     Ok(ObjMesh { positions, triangles })
 }
 
+/// The file's lines with `\`-continued ones joined, each with the index of its first
+/// physical line (so errors name the line an editor shows).
+fn logical_lines(text: &str) -> Vec<(usize, std::borrow::Cow<'_, str>)> {
+    let mut out = Vec::new();
+    let mut pending: Option<(usize, String)> = None;
+    for (lineno, line) in text.lines().enumerate() {
+        // A `\` inside a comment (an exporter's Windows path) continues nothing: taking it
+        // for a continuation would swallow the next line's vertex or face.
+        let (body, continued) = match line.trim_end().strip_suffix('\\') {
+            Some(body) if !line.contains('#') => (body, true),
+            _ => (line, false),
+        };
+        match (pending.take(), continued) {
+            (Some((first, mut joined)), true) => {
+                joined.push(' ');
+                joined.push_str(body);
+                pending = Some((first, joined));
+            }
+            (Some((first, mut joined)), false) => {
+                joined.push(' ');
+                joined.push_str(body);
+                out.push((first, joined.into()));
+            }
+            (None, true) => pending = Some((lineno, body.to_string())),
+            (None, false) => out.push((lineno, body.into())),
+        }
+    }
+    if let Some((first, joined)) = pending {
+        out.push((first, joined.into()));
+    }
+    out
+}
+
 fn parse_err(path: &Path, lineno: usize, message: &str) -> ConvertError {
     ConvertError::Parse {
         path: path.to_path_buf(),
@@ -107,6 +148,27 @@ mod tests {
         assert!(e.contains("non-finite"), "{e}");
         let e = parse_obj(b"v 0 0\n", Path::new("s.obj")).unwrap_err().to_string();
         assert!(e.contains("three coordinates"), "{e}");
-        assert!(parse_obj(&[0xff, 0xfe], Path::new("b.obj")).is_err());
+        let e = parse_obj(&[0xff, 0xfe, b'v', 0], Path::new("w.obj")).unwrap_err().to_string();
+        assert!(e.contains("w.obj") && e.contains("UTF-16"), "{e}");
+    }
+
+    #[test]
+    fn reads_continued_lines_a_byte_order_mark_and_8_bit_names() {
+        let plain = parse_obj(b"v 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\n", Path::new("p.obj")).unwrap();
+        let continued = parse_obj(b"v 0 0 \\\n 0\nv 1 0 0\nv 1 1 0\nf 1 \\\n2 \\\n3\n", Path::new("c.obj")).unwrap();
+        assert_eq!(continued, plain);
+        let bom = parse_obj(b"\xef\xbb\xbfv 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\n", Path::new("b.obj")).unwrap();
+        assert_eq!(bom, plain);
+        let latin1 = parse_obj(
+            b"# cr\xe9\xe9\no K\xf6rper\nv 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\n",
+            Path::new("l.obj"),
+        )
+        .unwrap();
+        assert_eq!(latin1, plain);
+        let windows_path = parse_obj(b"# from C:\\models\\\nv 0 0 0\nv 1 0 0\nv 1 1 0\nf 1 2 3\n", Path::new("w.obj")).unwrap();
+        assert_eq!(windows_path, plain);
+        // An error on a continued line names its first physical line.
+        let e = parse_obj(b"v 0 0 0\nv 0 \\\nx 0\n", Path::new("e.obj")).unwrap_err().to_string();
+        assert!(e.contains("line 2") && e.contains("'x'"), "{e}");
     }
 }
