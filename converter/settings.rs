@@ -55,9 +55,11 @@ impl Settings {
     /// Reads a config file: `.toml`, else JSON.
     pub fn load(path: &Path) -> Result<Settings, ConvertError> {
         let text = std::fs::read_to_string(path).map_err(|e| ConvertError::io(path, e))?;
+        // Some Windows editors save UTF-8 with a byte-order mark; it is not part of the text.
+        let text = text.strip_prefix('\u{feff}').unwrap_or(&text);
         let is_toml = path.extension().is_some_and(|e| e.eq_ignore_ascii_case("toml"));
         let settings: Settings = if is_toml {
-            toml::from_str(&text).map_err(|e| ConvertError::Parse {
+            toml::from_str(text).map_err(|e| ConvertError::Parse {
                 path: path.to_path_buf(),
                 line: e
                     .span()
@@ -66,7 +68,7 @@ impl Settings {
                 message: e.message().to_string(),
             })?
         } else {
-            serde_json::from_str(&text).map_err(|e| ConvertError::Parse {
+            serde_json::from_str(text).map_err(|e| ConvertError::Parse {
                 path: path.to_path_buf(),
                 line: e.line(),
                 message: e.to_string(),
@@ -151,6 +153,11 @@ mod tests {
         let a = Settings::load(&toml_path).unwrap();
         let b = Settings::load(&json_path).unwrap();
         assert_eq!(a, b);
+        // The same files saved with a UTF-8 byte-order mark.
+        for (path, marked) in [(&toml_path, dir.join("m.toml")), (&json_path, dir.join("m.json"))] {
+            std::fs::write(&marked, ["\u{feff}", &std::fs::read_to_string(path).unwrap()].concat()).unwrap();
+            assert_eq!(Settings::load(&marked).unwrap(), a, "{}", marked.display());
+        }
         assert_eq!(a.solver.bones, 12);
         assert_eq!(a.solver.iterations, SolverConfig::default().iterations);
         assert_eq!(a.weights, WeightEncoding::U8);

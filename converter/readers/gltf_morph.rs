@@ -391,6 +391,9 @@ pub fn parse_gltf_morph(
     animation: Option<usize>,
 ) -> Result<AnimatedMesh, ConvertError> {
     let bad = |m: String| ConvertError::invalid(path, m);
+    // glTF JSON must not start with a byte-order mark, but the spec lets readers ignore
+    // one, and some text editors add it on save; a GLB starts with its magic instead.
+    let bytes = bytes.strip_prefix(b"\xef\xbb\xbf").unwrap_or(bytes);
     check_references(bytes).map_err(|m| bad(format!("not a valid glTF file: {m}")))?;
     // The gltf crate's validation indexes some arrays unchecked; `check_references` rules
     // out what is known, and a panic on anything else still becomes an error.
@@ -579,6 +582,20 @@ mod reject_tests {
 
     fn parse(json: &str) -> Result<AnimatedMesh, ConvertError> {
         parse_gltf_morph(json.as_bytes(), Path::new("t.gltf"), None, Some(10.0), None)
+    }
+
+    #[test]
+    fn a_byte_order_mark_before_the_json_is_ignored() {
+        let dir = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/golden/morphcube");
+        let json = std::fs::read(dir.join("AnimatedMorphCube.gltf")).unwrap();
+        let plain = parse_gltf_morph(&json, Path::new("c.gltf"), Some(&dir), Some(10.0), None).unwrap();
+        let marked = [&b"\xef\xbb\xbf"[..], &json].concat();
+        let read = parse_gltf_morph(&marked, Path::new("c.gltf"), Some(&dir), Some(10.0), None).unwrap();
+        assert_eq!(
+            (read.vertices, &read.frames, &read.triangles),
+            (plain.vertices, &plain.frames, &plain.triangles)
+        );
+        assert!(plain.vertices > 0 && plain.frames.len() > plain.vertices);
     }
 
     /// Each of these made the gltf crate panic (found by `cargo fuzz run gltf`); they must
