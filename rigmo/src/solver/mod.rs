@@ -66,8 +66,10 @@ pub struct SolverConfig {
     /// along their last step ([`Momentum`]); 0 turns it off.
     pub extrapolation: f64,
     /// Most rounds of bind-pose, weight and transform steps after the alternation
-    /// ([`rest::refine`]); `Auto` allows as many as the full-mesh alternation's bound
-    /// ([`SolverConfig::rest_limit`]), and `Fixed(0)` keeps the first frame as the bind pose.
+    /// ([`rest::refine`]; the weight step in one round of every
+    /// [`rest::ROUNDS_PER_WEIGHT_STEP`]); `Auto` allows that many times the full-mesh
+    /// alternation's bound ([`SolverConfig::rest_limit`]), and `Fixed(0)` keeps the first
+    /// frame as the bind pose.
     pub rest_iterations: Iterations,
     /// Largest factor by which each bind-pose round first carries the tracks along their
     /// last round's step ([`rest::refine`]); 0, the default, keeps the rounds plain.
@@ -108,15 +110,19 @@ impl Default for SolverConfig {
 
 impl SolverConfig {
     /// The most bind-pose rounds for a sequence whose full-mesh alternation was bound to
-    /// `iteration_limit` iterations. `Auto` gives the rounds that same bound: each round
-    /// costs about one full-mesh iteration, so they at most double the alternation's time,
-    /// and the rounds stop at the tolerance of a bound of at least 1000 ([`rest::rest_tolerance`]).
-    /// A fixed 100 (the default before v0.14.0) stopped most rounds of long solves at the
-    /// bound while they still gained (session-23 note on issue 6).
+    /// `iteration_limit` iterations. `Auto` gives the rounds [`rest::ROUNDS_PER_WEIGHT_STEP`]
+    /// times that bound: a round with a weight step costs about one full-mesh iteration and
+    /// one without about half (on cesium1 of `tools/large_caches.py`, the same bound with
+    /// half the weight steps took 0.91× the whole solve's time, the rounds about 0.4 of
+    /// it), so they add at most about 1.5 times the alternation's time, and the rounds
+    /// stop at the tolerance of a bound of at least 1000 ([`rest::rest_tolerance`]). A fixed
+    /// 100 (the default before v0.14.0) stopped most rounds of long solves at the bound
+    /// while they still gained (session-23 note on issue 6), and so did the alternation's
+    /// own bound on large meshes (session 28).
     pub fn rest_limit(&self, iteration_limit: usize) -> usize {
         match self.rest_iterations {
             Iterations::Fixed(n) => n,
-            Iterations::Auto => iteration_limit,
+            Iterations::Auto => iteration_limit.saturating_mul(rest::ROUNDS_PER_WEIGHT_STEP),
         }
     }
 }

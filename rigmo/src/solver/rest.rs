@@ -88,6 +88,17 @@ pub fn update(seq: &Sequence, influences: &[Influences], world: &[Rigid], k: usi
     chunks.into_iter().flatten().collect()
 }
 
+/// Rounds per weight step: the other rounds move the bind positions and refit the tracks
+/// only. The weight step is most of a round's cost (its block products and per-vertex
+/// QPs), and with the bind positions moving a little each round, the weights they call for
+/// move less. Against a weight step every round with the same bound, `rigmo convert` at the
+/// defaults, seed 0, the same run: E_RMS 1.002× in geometric mean over five meshes of
+/// 8,640-21,720 vertices from `tools/large_caches.py` for 0.91× the time, and 1.003× over
+/// the 10 non-exact shared sequences for 0.95×; with the bound doubled as well (what `auto`
+/// gives, [`super::SolverConfig::rest_limit`]), 0.990× for 1.02× and 0.990× for 1.05×
+/// (session-28 note on issue 6).
+pub const ROUNDS_PER_WEIGHT_STEP: usize = 2;
+
 /// What [`refine`] did.
 #[derive(Clone, Debug, PartialEq)]
 pub struct Refined {
@@ -116,8 +127,8 @@ pub fn rest_tolerance(cfg: &SolverConfig, vertices: usize, frames: usize) -> f64
         .at(cfg.iterations.limit(vertices, frames).max(super::AUTO_ITERATIONS_MAX))
 }
 
-/// Alternates bind-pose, weight and transform steps from a solved rig, at most `rounds`
-/// times, stopping where a round gains less than [`rest_tolerance`] (relative) for
+/// Alternates bind-pose, weight and transform steps from a solved rig (the weight step in
+/// one round of every [`ROUNDS_PER_WEIGHT_STEP`], from the first), at most `rounds` times, stopping where a round gains less than [`rest_tolerance`] (relative) for
 /// `cfg.patience` rounds in a row. Every step minimises the error over its own unknowns,
 /// so the error never rises (the float32 rounding of the positions aside, which the best
 /// rig kept guards against). `influences` and `world` are updated to the best rig, whose
@@ -162,7 +173,9 @@ pub fn refine(
         let influences_before = extrapolated.then(|| inf.clone());
         let moved = update(&now, &inf, &wor, k);
         let moved_seq = Sequence { rest: &moved, ..*seq };
-        weights::update(&moved_seq, &wor, k, cfg, &mut inf);
+        if best.rounds % ROUNDS_PER_WEIGHT_STEP == 0 {
+            weights::update(&moved_seq, &wor, k, cfg, &mut inf);
+        }
         let mut e = transforms::update(&moved_seq, &inf, &mut wor, k);
         let mut undone = false;
         match (world_before, influences_before) {
@@ -376,6 +389,32 @@ mod tests {
     }
 
     #[test]
+    fn the_second_round_moves_the_bind_pose_and_tracks_but_not_the_weights() {
+        assert_eq!(ROUNDS_PER_WEIGHT_STEP, 2);
+        let (_, first, cache) = noisy_cylinder();
+        let seq = Sequence::new(&first, &cache).unwrap();
+        let cfg = cylinder_config();
+        let (influences, world, k, err, _) = solved_with_the_first_frame(&seq, &cfg);
+        let diag = seq.diagonal();
+        let run = |rounds: usize| {
+            let (mut inf, mut wor) = (influences.clone(), world.clone());
+            let refined = refine(&seq, &cfg, &mut inf, &mut wor, k, err, rounds, diag, &mut |_| {});
+            (refined, inf, wor)
+        };
+        let (one, inf_one, world_one) = run(1);
+        let (two, inf_two, world_two) = run(2);
+        assert_eq!((one.rounds, two.rounds), (1, 2));
+        assert!(one.err < err && two.err < one.err, "{err} -> {} -> {}", one.err, two.err);
+        assert_ne!(inf_one, influences, "the first round solves the weights");
+        assert_eq!(inf_two, inf_one, "the second round keeps them");
+        assert_ne!(two.rest, one.rest);
+        assert_ne!(world_two, world_one);
+        // The kept rig is still the one its error was computed for.
+        let recon = reconstruction_error(&seq, &two.rest, &inf_two, &world_two, k);
+        assert!((recon - two.err).abs() <= 1e-9 * (1.0 + recon), "{recon} against {}", two.err);
+    }
+
+    #[test]
     fn extrapolated_rounds_fit_closer_and_keep_the_books() {
         let (_, first, cache) = noisy_cylinder();
         let seq = Sequence::new(&first, &cache).unwrap();
@@ -471,10 +510,10 @@ mod tests {
         );
         let (rig, report) = solve(5, Fixed(0));
         assert_eq!((rig.rest, report.rest_iterations, report.rest_limit), (None, 0, 0));
-        // Automatic rounds have the alternation's bound.
+        // Automatic rounds have twice the alternation's bound (half of them solve no weights).
         let (_, report) = solve(7, Auto);
-        assert_eq!(report.rest_limit, 7);
-        assert!(report.rest_iterations > 0 && report.rest_iterations <= 7, "{report:?}");
+        assert_eq!(report.rest_limit, 14);
+        assert!(report.rest_iterations > 0 && report.rest_iterations <= 14, "{report:?}");
         let (rig, report) = solve(5, Fixed(20));
         assert_eq!(report.rest_limit, 20);
         assert!(report.rest_iterations > 0 && report.rest_moved > 0.0, "{report:?}");
