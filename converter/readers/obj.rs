@@ -1,9 +1,9 @@
 //! Wavefront OBJ: `v` positions and `f` faces (`a`, `a/b`, `a//c`, `a/b/c`, negative
 //! indices). Polygons are fan-triangulated; everything else is ignored. A line ending in
-//! `\` continues on the next, as the format allows (outside comments). Only `v` and `f` lines are read, and
-//! they are ASCII, so a UTF-8 byte-order mark is skipped and names or comments in another
-//! 8-bit encoding (an exporter's Latin-1 object names) are no reason to refuse the file;
-//! UTF-16 text is refused by name.
+//! `\` continues on the next, as the format allows (outside comments). Only `v` and `f`
+//! lines are read, and they are ASCII, so a UTF-8 byte-order mark is skipped and names or
+//! comments in another 8-bit encoding (an exporter's Latin-1 object names) are no reason
+//! to refuse the file; UTF-16 text is refused by name.
 
 use crate::ConvertError;
 use std::path::Path;

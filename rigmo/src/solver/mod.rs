@@ -113,8 +113,8 @@ impl SolverConfig {
     /// `iteration_limit` iterations. `Auto` gives the rounds [`rest::ROUNDS_PER_WEIGHT_STEP`]
     /// times that bound: a round with a weight step costs about one full-mesh iteration and
     /// one without about half (on cesium1 of `tools/large_caches.py`, the same bound with
-    /// half the weight steps took 0.91× the whole solve's time, the rounds about 0.4 of
-    /// it), so they add at most about 1.5 times the alternation's time, and the rounds
+    /// half the weight steps took 0.91× the whole solve's time, the rounds being about 0.4
+    /// of its iterations), so they add at most about 1.5 times the alternation's time, and the rounds
     /// stop at the tolerance of a bound of at least 1000 ([`rest::rest_tolerance`]). A fixed
     /// 100 (the default before v0.14.0) stopped most rounds of long solves at the bound
     /// while they still gained (session-23 note on issue 6), and so did the alternation's

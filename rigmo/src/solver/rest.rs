@@ -128,7 +128,8 @@ pub fn rest_tolerance(cfg: &SolverConfig, vertices: usize, frames: usize) -> f64
 }
 
 /// Alternates bind-pose, weight and transform steps from a solved rig (the weight step in
-/// one round of every [`ROUNDS_PER_WEIGHT_STEP`], from the first), at most `rounds` times, stopping where a round gains less than [`rest_tolerance`] (relative) for
+/// one round of every [`ROUNDS_PER_WEIGHT_STEP`], from the first), at most `rounds` times,
+/// stopping where a round gains less than [`rest_tolerance`] (relative) for
 /// `cfg.patience` rounds in a row. Every step minimises the error over its own unknowns,
 /// so the error never rises (the float32 rounding of the positions aside, which the best
 /// rig kept guards against). `influences` and `world` are updated to the best rig, whose
