@@ -393,7 +393,7 @@ pub fn parse_gltf_morph(
     let bad = |m: String| ConvertError::invalid(path, m);
     // glTF JSON must not start with a byte-order mark, but the spec lets readers ignore
     // one, and some text editors add it on save; a GLB starts with its magic instead.
-    let bytes = bytes.strip_prefix(b"\xef\xbb\xbf").unwrap_or(bytes);
+    let bytes = super::without_utf8_bom(bytes);
     check_references(bytes).map_err(|m| bad(format!("not a valid glTF file: {m}")))?;
     // The gltf crate's validation indexes some arrays unchecked; `check_references` rules
     // out what is known, and a panic on anything else still becomes an error.

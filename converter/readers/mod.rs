@@ -39,6 +39,12 @@ pub enum InputKind {
 }
 
 /// Decides the reader: a folder of OBJs, else by magic bytes, else by extension.
+/// `bytes` without a leading UTF-8 byte-order mark: the text formats read here (OBJ, glTF
+/// JSON) are ASCII where it matters, and some Windows editors and tools add one on save.
+pub fn without_utf8_bom(bytes: &[u8]) -> &[u8] {
+    bytes.strip_prefix(b"\xef\xbb\xbf").unwrap_or(bytes)
+}
+
 pub fn detect(path: &Path) -> Result<InputKind, ConvertError> {
     let meta = std::fs::metadata(path).map_err(|e| ConvertError::io(path, e))?;
     if meta.is_dir() {

@@ -29,8 +29,7 @@ pub fn parse_obj(bytes: &[u8], path: &Path) -> Result<ObjMesh, ConvertError> {
             found: "a UTF-16 byte-order mark".into(),
         });
     }
-    let bytes = bytes.strip_prefix(&[0xef, 0xbb, 0xbf]).unwrap_or(bytes);
-    let text = String::from_utf8_lossy(bytes);
+    let text = String::from_utf8_lossy(super::without_utf8_bom(bytes));
     let mut positions = Vec::new();
     let mut faces: Vec<(usize, Vec<i64>)> = Vec::new();
     for (lineno, line) in logical_lines(&text) {
@@ -99,19 +98,18 @@ fn logical_lines(text: &str) -> Vec<(usize, std::borrow::Cow<'_, str>)> {
             Some(body) if !line.contains('#') => (body, true),
             _ => (line, false),
         };
-        match (pending.take(), continued) {
-            (Some((first, mut joined)), true) => {
+        let (first, logical) = match pending.take() {
+            Some((first, mut joined)) => {
                 joined.push(' ');
                 joined.push_str(body);
-                pending = Some((first, joined));
+                (first, std::borrow::Cow::Owned(joined))
             }
-            (Some((first, mut joined)), false) => {
-                joined.push(' ');
-                joined.push_str(body);
-                out.push((first, joined.into()));
-            }
-            (None, true) => pending = Some((lineno, body.to_string())),
-            (None, false) => out.push((lineno, body.into())),
+            None => (lineno, std::borrow::Cow::Borrowed(body)),
+        };
+        if continued {
+            pending = Some((first, logical.into_owned()));
+        } else {
+            out.push((first, logical));
         }
     }
     if let Some((first, joined)) = pending {
