@@ -231,12 +231,9 @@ pub fn dependencies(path: &Path, opts: &ReadOptions) -> Result<Vec<PathBuf>, Con
         InputKind::Pc2 | InputKind::Mdd => vec![path.to_path_buf(), topology_path(path, opts)],
         InputKind::Gltf => {
             let mut files = vec![path.to_path_buf()];
-            let is_glb = std::fs::read(path)
-                .map(|b| b.starts_with(b"glTF"))
-                .map_err(|e| ConvertError::io(path, e))?;
-            if !is_glb {
-                let text = std::fs::read(path).map_err(|e| ConvertError::io(path, e))?;
-                let doc: serde_json::Value = serde_json::from_slice(&text).map_err(|e| ConvertError::Parse {
+            let bytes = std::fs::read(path).map_err(|e| ConvertError::io(path, e))?;
+            if !bytes.starts_with(b"glTF") {
+                let doc: serde_json::Value = serde_json::from_slice(without_utf8_bom(&bytes)).map_err(|e| ConvertError::Parse {
                     path: path.to_path_buf(),
                     line: e.line(),
                     message: e.to_string(),
@@ -322,4 +319,22 @@ pub fn discover_assets(root: &Path, exclude: Option<&Path>) -> Result<Vec<Asset>
     }
     assets.sort_by(|a, b| a.input.cmp(&b.input));
     Ok(assets)
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn a_gltf_with_a_byte_order_mark_names_its_buffer_as_a_dependency() {
+        let golden = Path::new(env!("CARGO_MANIFEST_DIR")).join("../tests/golden/morphcube");
+        let dir = std::env::temp_dir().join(format!("rigmo-deps-{}", std::process::id()));
+        std::fs::create_dir_all(&dir).unwrap();
+        let json = std::fs::read(golden.join("AnimatedMorphCube.gltf")).unwrap();
+        let marked = dir.join("AnimatedMorphCube.gltf");
+        std::fs::write(&marked, [&b"\xef\xbb\xbf"[..], &json].concat()).unwrap();
+        let deps = dependencies(&marked, &ReadOptions::default()).unwrap();
+        assert_eq!(deps, vec![marked.clone(), dir.join("AnimatedMorphCube.bin")]);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 }
