@@ -33,11 +33,7 @@ pub struct AnimatedMesh {
 
 impl AnimatedMesh {
     pub fn frame_count(&self) -> usize {
-        if self.vertices == 0 {
-            0
-        } else {
-            self.frames.len() / self.vertices
-        }
+        self.frames.len().checked_div(self.vertices).unwrap_or(0)
     }
 
     /// [N] positions of frame `t`.
@@ -55,7 +51,7 @@ impl AnimatedMesh {
         if self.vertices == 0 {
             return Err(crate::ConvertError::invalid(path, "the mesh has no vertices"));
         }
-        if self.frames.is_empty() || self.frames.len() % self.vertices != 0 {
+        if self.frames.is_empty() || !self.frames.len().is_multiple_of(self.vertices) {
             return Err(crate::ConvertError::invalid(
                 path,
                 format!(

@@ -732,6 +732,7 @@ pub(crate) fn check_outputs(input: &Path, outputs: &[PathBuf]) -> Result<Vec<Out
 }
 
 /// Reads, solves, writes every output, and returns the report. `progress` sees the solver.
+#[allow(clippy::too_many_arguments)] // One call site per mode (single, batch); a struct would only rename them.
 pub(crate) fn convert_asset(
     input: &Path,
     read_opts: &ReadOptions,

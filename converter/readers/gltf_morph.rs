@@ -158,7 +158,7 @@ pub(crate) fn read_samplers<'a>(
             } else {
                 1
             };
-        if values.is_empty() || values.len() % keys != 0 {
+        if values.is_empty() || !values.len().is_multiple_of(keys) {
             return Err(bad(format!(
                 "animation channel on node {} has {} output values for {} keys",
                 ch.target().node().index(),
@@ -300,7 +300,7 @@ fn check_references(bytes: &[u8]) -> Result<(), String> {
             }
             check(p.get("indices"), "accessors", "primitive.indices")?;
             if let Some(m) = p.get("mode") {
-                if !m.as_u64().is_some_and(|m| m <= 6) {
+                if m.as_u64().is_none_or(|m| m > 6) {
                     return Err(format!("primitive.mode = {m} is not a glTF primitive mode"));
                 }
             }

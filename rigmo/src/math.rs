@@ -356,7 +356,7 @@ fn cofactor(a: &[[f64; 4]; 4], row: usize, col: usize) -> f64 {
     let m = |r: usize, c: usize| a[rows[r]][cols[c]];
     let minor = m(0, 0) * (m(1, 1) * m(2, 2) - m(1, 2) * m(2, 1)) - m(0, 1) * (m(1, 0) * m(2, 2) - m(1, 2) * m(2, 0))
         + m(0, 2) * (m(1, 0) * m(2, 1) - m(1, 1) * m(2, 0));
-    if (row + col) % 2 == 0 {
+    if (row + col).is_multiple_of(2) {
         minor
     } else {
         -minor

@@ -174,9 +174,10 @@ mod tests {
     #[test]
     fn lbs_blends_two_transforms() {
         let rest = [DVec3::new(1.0, 0.0, 0.0)];
-        let mut inf = Influences::default();
-        inf.bones = [0, 1, 0, 0];
-        inf.weights = [0.25, 0.75, 0.0, 0.0];
+        let inf = Influences {
+            bones: [0, 1, 0, 0],
+            weights: [0.25, 0.75, 0.0, 0.0],
+        };
         let t = [
             Rigid::translation(DVec3::new(0.0, 4.0, 0.0)),
             Rigid::from_quat_trans(DQuat::from_rotation_z(std::f64::consts::FRAC_PI_2), DVec3::ZERO),
@@ -220,9 +221,10 @@ mod tests {
 
     #[test]
     fn quantized_influences_are_idempotent_and_drop_tiny_slots() {
-        let mut inf = Influences::default();
-        inf.bones = [3, 7, 1, 0];
-        inf.weights = [0.7, 0.3 - 1e-7, 1e-7, 0.0];
+        let inf = Influences {
+            bones: [3, 7, 1, 0],
+            weights: [0.7, 0.3 - 1e-7, 1e-7, 0.0],
+        };
         for scale in [255, 65535] {
             let q = quantize_influences(&inf, scale);
             assert_eq!(q.count(), 2, "{q:?}");

@@ -41,7 +41,9 @@ pub fn evaluate_glb(bytes: &[u8]) -> anyhow::Result<Vec<Vec<[f64; 3]>>> {
         .collect();
     let anim = doc.animations().next().ok_or_else(|| anyhow::anyhow!("no animation"))?;
     let node_count = doc.nodes().len();
-    let mut tracks: Vec<(Option<Vec<[f32; 3]>>, Option<Vec<[f32; 4]>>)> = vec![(None, None); node_count];
+    // Per node: its translation and rotation keys, where the clip animates them.
+    type Track = (Option<Vec<[f32; 3]>>, Option<Vec<[f32; 4]>>);
+    let mut tracks: Vec<Track> = vec![(None, None); node_count];
     let mut frames = 0;
     for ch in anim.channels() {
         let r = ch.reader(get);

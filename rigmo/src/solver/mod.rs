@@ -479,7 +479,7 @@ impl<'a> Sequence<'a> {
         if frames.is_empty() {
             return Err(RigError::NoFrames);
         }
-        if frames.len() % n != 0 {
+        if !frames.len().is_multiple_of(n) {
             return Err(RigError::FrameSizeMismatch {
                 got: frames.len(),
                 frames: frames.len() / n,
@@ -907,7 +907,7 @@ pub fn quantize_rig(seq: &Sequence, rig: Rig, scale: u32, sweeps: usize) -> Rig 
         .collect();
     let world: Vec<Rigid> = (0..rig.frame_count()).flat_map(|t| rig.bone_transforms(t)).collect();
     let (influences, mut world, kept) = prune(influences, world, rig.bone_count(), rig.frame_count());
-    let bones: Vec<GaussianBone> = kept.iter().map(|&b| rig.bones[b].clone()).collect();
+    let bones: Vec<GaussianBone> = kept.iter().map(|&b| rig.bones[b]).collect();
     let k = bones.len();
     let bind = Sequence {
         rest: rig.bind_pose(seq.rest),
@@ -1694,10 +1694,8 @@ fn prune(mut influences: Vec<Influences>, world: Vec<Rigid>, k: usize, frames: u
         }
     }
     let mut remap = vec![u32::MAX; k];
-    let mut next = 0;
-    for b in (0..k).filter(|&b| used[b]) {
-        remap[b] = next;
-        next += 1;
+    for (next, b) in (0..k).filter(|&b| used[b]).enumerate() {
+        remap[b] = next as u32;
     }
     for inf in influences.iter_mut() {
         for slot in 0..MAX_INFLUENCES {

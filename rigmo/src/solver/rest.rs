@@ -174,7 +174,7 @@ pub fn refine(
         let influences_before = extrapolated.then(|| inf.clone());
         let moved = update(&now, &inf, &wor, k);
         let moved_seq = Sequence { rest: &moved, ..*seq };
-        if best.rounds % ROUNDS_PER_WEIGHT_STEP == 0 {
+        if best.rounds.is_multiple_of(ROUNDS_PER_WEIGHT_STEP) {
             weights::update(&moved_seq, &wor, k, cfg, &mut inf);
         }
         let mut e = transforms::update(&moved_seq, &inf, &mut wor, k);

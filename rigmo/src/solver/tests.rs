@@ -278,7 +278,7 @@ fn quantize_rig_drops_bones_whose_weights_all_round_to_zero() {
     // A fourth bone with a wild motion and a weight of 1e-7 on every vertex.
     let faint = k as u32;
     let mut bones = rig.bones.clone();
-    bones.push(bones[0].clone());
+    bones.push(bones[0]);
     let mut world: Vec<Rigid> = Vec::new();
     for t in 0..seq.frame_count {
         world.extend(rig.bone_transforms(t));
@@ -949,7 +949,8 @@ fn an_extrapolation_outside_its_range_is_refused() {
     let (rest, frames) = bending_cylinder(2, 4);
     let seq = Sequence::new(&rest, &frames).unwrap();
     for bad in [-0.5, f64::NAN, MAX_EXTRAPOLATION + 1.0] {
-        let setters: [(&str, fn(&mut SolverConfig, f64)); 2] = [
+        type Setter = (&'static str, fn(&mut SolverConfig, f64));
+        let setters: [Setter; 2] = [
             ("extrapolation", |c, v| c.extrapolation = v),
             ("rest_extrapolation", |c, v| c.rest_extrapolation = v),
         ];

@@ -95,6 +95,9 @@ type Moment43 = [[f64; 3]; 4];
 /// reconstruction, `Σ_i w_ik [p_i; 1] v̂_iᵀ`, is `Σ_j C_kj [R_j t_j]ᵀ`, and moving bone j
 /// changes it by `C_kj [ΔR_j Δt_j]ᵀ`: the sweep over bones costs a few 4×4 products per
 /// neighbouring pair instead of two passes over each bone's vertices.
+/// One bone's row of [`OverlapMoments`]: the bones it overlaps and one moment per bone.
+type OverlapRow = (Vec<u32>, Vec<[[f64; 4]; 4]>);
+
 struct OverlapMoments {
     /// [K + 1]: row k is `start[k]..start[k + 1]`.
     start: Vec<usize>,
@@ -106,7 +109,7 @@ impl OverlapMoments {
     /// Row k from bone k's support (vertices in index order, so each sum runs in a fixed
     /// order), the bones of a row in the order the support first meets them.
     fn new(rest: &[DVec3], influences: &[Influences], support: &[Vec<(u32, f64)>]) -> Self {
-        let rows: Vec<(Vec<u32>, Vec<[[f64; 4]; 4]>)> = support
+        let rows: Vec<OverlapRow> = support
             .par_iter()
             .map(|sup| {
                 let mut bones: Vec<u32> = Vec::new();
