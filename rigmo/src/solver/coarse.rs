@@ -43,7 +43,12 @@ pub const MIN_VERTICES_PER_BONE: usize = 16;
 /// many, since a subsample of most of the mesh saves little and loses the full mesh's
 /// density (a coarse search weighs the spread-out subsample evenly, while the error counts
 /// every vertex). On a 4,264-vertex sphere denser at its poles, a 3000-vertex coarse
-/// search ended 12-21% worse. `coarse` = 0 turns it off.
+/// search ended 12-21% worse. Just above the threshold it pays: on four caches cut to
+/// 6,890 random vertices (the count of the usual scanned-human meshes; few faces survive
+/// the cut), the full-resolution search ended 1.068× as high in geometric mean in 0.53×
+/// the time, and 1.055× as high with the best of two tries, in 1.11× the time; on three
+/// 8,640-vertex meshes (fox_walk, fox_survey and fox_run subdivided twice), 1.151× as
+/// high in 0.52× the time (seed 0, session-29 note on issue 6). `coarse` = 0 turns it off.
 pub fn subsample_size(vertices: usize, coarse: usize, bones: usize) -> Option<usize> {
     let size = coarse.max(MIN_VERTICES_PER_BONE.saturating_mul(bones));
     (coarse > 0 && size < vertices.div_ceil(2)).then_some(size)
