@@ -48,8 +48,9 @@ pub const MIN_VERTICES_PER_BONE: usize = 16;
 /// the cut), the full-resolution search ended 1.068× as high in geometric mean in 0.53×
 /// the time, and 1.055× as high with the best of two tries, in 1.11× the time; on three
 /// 8,640-vertex meshes (fox_walk, fox_survey and fox_run subdivided twice), 1.151× as
-/// high in 0.52× the time (seed 0). At seed 1 it was 1.079× over all seven, losing on four
-/// (session-29 note on issue 6). `coarse` = 0 turns it off.
+/// high in 0.52× the time (seed 0). At seed 1 the full-resolution search ended 1.079× as
+/// high over all seven, higher on four of them (session-29 note on issue 6). `coarse` = 0
+/// turns it off.
 pub fn subsample_size(vertices: usize, coarse: usize, bones: usize) -> Option<usize> {
     let size = coarse.max(MIN_VERTICES_PER_BONE.saturating_mul(bones));
     (coarse > 0 && size < vertices.div_ceil(2)).then_some(size)
