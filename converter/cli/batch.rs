@@ -5,6 +5,7 @@
 use crate::commands::{
     check_outputs, convert_asset, depfile_line, input_files, output_kind, progress_bar, read_options, summary_line, ConvertArgs,
 };
+use crate::destinations::{self, Destination};
 use rayon::prelude::*;
 use rigmo_converter::readers::{self, Asset};
 use rigmo_converter::{exit_code, report, ConvertError, Settings};
@@ -107,9 +108,32 @@ pub fn run(args: &ConvertArgs, settings: &Settings) -> Result<i32, ConvertError>
         }
         return Ok(exit_code::OK);
     }
-    // Fail before any work when an output kind cannot be written at all (usd-core missing).
+    // Fail before any work when an output kind cannot be written at all (usd-core missing),
+    // or the batch report would land on an input or on an asset's output.
     if let Some(first) = planned.first() {
-        check_outputs(&first.asset.input, &first.outputs)?;
+        check_outputs(&first.outputs)?;
+        if let Some(path) = &args.report {
+            let at = destinations::resolved(path);
+            let read_opts = read_options(&args.input, settings);
+            let mut inputs = Vec::new();
+            for p in &planned {
+                if let Some(o) = p
+                    .outputs
+                    .iter()
+                    .chain([&p.report_path])
+                    .chain(&p.preview)
+                    .find(|o| destinations::resolved(o) == at)
+                {
+                    let report = Destination::file(path, "report");
+                    return Err(destinations::refuse(
+                        &report,
+                        format!("would overwrite the asset output {}", o.display()),
+                    ));
+                }
+                inputs.extend(input_files(&p.asset.input, &read_opts, settings)?);
+            }
+            destinations::check(&inputs, &[Destination::file(path, "report")])?;
+        }
         if let Some(png) = &first.preview {
             crate::commands::check_preview_available(png)?;
         }

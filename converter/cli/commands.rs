@@ -1,3 +1,4 @@
+use crate::destinations::{self, Destination, Shape};
 use clap::{Args, Parser, Subcommand, ValueEnum};
 use glam::DVec3;
 use rigmo::Rig;
@@ -16,10 +17,11 @@ const AFTER_HELP: &str = "\
 Exit codes:
   0  success
   1  internal error (a bug; please report it)
-  2  bad arguments
+  2  bad arguments (also: a written path that is an input file, or named twice)
   3  unreadable input (missing file, permission, I/O error)
   4  invalid input (malformed header, bad counts, NaN positions, mismatched topology)
-  5  an output could not be written (nothing half-written is left behind)
+  5  an output could not be written (nothing half-written is left behind;
+     a missing or read-only folder is found before any work)
   6  batch: at least one input failed (the others were converted)
   7  an output needs a component that is not installed (usd-core for USD)";
 
@@ -445,7 +447,25 @@ fn run_bench(args: BenchArgs) -> Result<i32, ConvertError> {
     Ok(if failed > 0 { exit_code::INVALID_INPUT } else { exit_code::OK })
 }
 
+/// The names `rigmo cache --format sequence` writes.
+fn is_sequence_file(name: &str) -> bool {
+    matches!(name, "mesh.obj" | "anim.pc2" | "meta.json")
+}
+
 fn run_cache(args: CacheArgs) -> Result<i32, ConvertError> {
+    let writes = match args.format {
+        CacheFormat::Sequence => is_sequence_file,
+        CacheFormat::ObjFolder => destinations::is_frame_file,
+    };
+    let inputs = readers::dependencies(&args.input.input, &read_options(&args.input, &Settings::default()))?;
+    destinations::check(
+        &inputs,
+        &[Destination {
+            path: args.output.clone(),
+            option: "output",
+            shape: Shape::Folder { writes },
+        }],
+    )?;
     let mesh = read(&args.input)?;
     let out = &args.output;
     std::fs::create_dir_all(out).map_err(|e| ConvertError::Write {
@@ -714,21 +734,41 @@ pub(crate) fn depfile_line(outputs: &[PathBuf], deps: &[PathBuf]) -> String {
     )
 }
 
-pub(crate) fn check_outputs(input: &Path, outputs: &[PathBuf]) -> Result<Vec<OutputKind>, ConvertError> {
+/// The output kinds, by extension; fails before any work where one cannot be written at
+/// all (usd-core missing).
+pub(crate) fn check_outputs(outputs: &[PathBuf]) -> Result<Vec<OutputKind>, ConvertError> {
     let kinds: Vec<OutputKind> = outputs.iter().map(|p| output_kind(p)).collect::<Result<_, _>>()?;
-    for out in outputs {
-        if out
-            .canonicalize()
-            .ok()
-            .is_some_and(|o| input.canonicalize().ok().is_some_and(|i| i == o))
-        {
-            return Err(bad_arg(out, "output would overwrite the input"));
-        }
-    }
     if let Some(i) = kinds.iter().position(|k| *k == OutputKind::Usd) {
         writers::usd::check_available(&outputs[i])?;
     }
     Ok(kinds)
+}
+
+/// Every path a conversion writes: its outputs (an OBJ folder as the frame files it holds),
+/// then `--report` and `--preview`.
+pub(crate) fn conversion_destinations(
+    outputs: &[PathBuf],
+    kinds: &[OutputKind],
+    report: Option<&Path>,
+    preview: Option<&Path>,
+) -> Vec<Destination> {
+    let mut all: Vec<Destination> = outputs
+        .iter()
+        .zip(kinds)
+        .map(|(path, kind)| match kind {
+            OutputKind::ObjFolder => Destination {
+                path: path.clone(),
+                option: "output",
+                shape: Shape::Folder {
+                    writes: destinations::is_frame_file,
+                },
+            },
+            _ => Destination::file(path, "output"),
+        })
+        .collect();
+    all.extend(report.map(|p| Destination::file(p, "report")));
+    all.extend(preview.map(|p| Destination::file(p, "preview")));
+    all
 }
 
 /// Reads, solves, writes every output, and returns the report. `progress` sees the solver.
@@ -933,7 +973,11 @@ fn run_convert(args: ConvertArgs) -> Result<i32, ConvertError> {
         println!("{}", depfile_line(&args.outputs, &deps));
         return Ok(exit_code::OK);
     }
-    let kinds = check_outputs(&args.input.input, &args.outputs)?;
+    let kinds = check_outputs(&args.outputs)?;
+    destinations::check(
+        &deps,
+        &conversion_destinations(&args.outputs, &kinds, args.report.as_deref(), args.preview.as_deref()),
+    )?;
     if let Some(png) = &args.preview {
         check_preview_available(png)?;
     }

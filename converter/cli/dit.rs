@@ -3,7 +3,7 @@
 //! RigMo-VAE; generation reads any input the converter reads and writes the same skinned
 //! glTF/USD outputs as `convert`.
 
-use crate::commands::{check_outputs, load_network, progress_bar, write_output, InputArgs};
+use crate::commands::{check_outputs, conversion_destinations, load_network, progress_bar, write_output, InputArgs};
 use crate::train::{append_log, last_logged_step, open_log, save_weights};
 use clap::Args;
 use glam::DVec3;
@@ -179,6 +179,7 @@ pub fn run_train(args: TrainDitArgs) -> Result<i32, ConvertError> {
     if args.steps == 0 || args.batch == 0 || args.windows == 0 {
         return Err(bad("steps", "steps, batch and windows must be at least 1".into()));
     }
+    crate::destinations::check_writable(&args.out, crate::destinations::Shape::File)?;
     let vae = load_network(&args.vae)?;
     let dev = candle_core::Device::Cpu;
     let started = Instant::now();
@@ -354,13 +355,16 @@ fn rig_from_tracks(prepared: &Prepared, influences: &[Influences], root: &[Rigid
 }
 
 pub fn run_generate(args: GenerateArgs) -> Result<i32, ConvertError> {
-    let kinds = check_outputs(&args.input.input, &args.outputs)?;
+    let kinds = check_outputs(&args.outputs)?;
     let read_opts = ReadOptions {
         mesh: args.input.mesh.clone(),
         fps: args.input.fps,
         animation: args.input.animation,
         abc_path: args.input.abc_path.clone(),
     };
+    let mut inputs = readers::dependencies(&args.input.input, &read_opts)?;
+    inputs.extend([args.dit.clone(), args.vae.clone()]);
+    crate::destinations::check(&inputs, &conversion_destinations(&args.outputs, &kinds, None, None))?;
     let mesh = readers::read_input(&args.input.input, &read_opts)?;
     mesh.validate()?;
     let vae = load_network(&args.vae)?;

@@ -2,6 +2,7 @@
 
 mod batch;
 mod commands;
+mod destinations;
 mod dit;
 mod train;
 

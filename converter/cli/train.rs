@@ -163,6 +163,8 @@ pub fn run(args: TrainArgs) -> Result<i32, ConvertError> {
     if !(2..=MAX_PARTS_LIMIT).contains(&args.max_parts) {
         return Err(bad("max-parts", format!("{}: must be in 2..={MAX_PARTS_LIMIT}", args.max_parts)));
     }
+    // Hours of training should not end at the first checkpoint over a missing folder.
+    crate::destinations::check_writable(&args.out, crate::destinations::Shape::File)?;
     let caches = read_caches(&args.data, cfg.frames)?;
     let tcfg = TrainConfig {
         steps: args.steps,

@@ -304,3 +304,17 @@ fn config_files_set_defaults_flags_override_and_print_shows_them() {
     assert_ne!(o.status.code(), Some(0));
     std::fs::remove_dir_all(&d).unwrap();
 }
+
+#[test]
+fn batch_report_may_not_land_on_an_input_or_an_asset_output() {
+    let d = tmp("report-target");
+    asset_tree(&d);
+    let cache_before = std::fs::read(d.join("in/seq/anim.pc2")).unwrap();
+    for (report, code) in [("in/seq/anim.pc2", 2), ("out/seq/anim.report.json", 2), ("missing/batch.json", 5)] {
+        let o = run(&d, &["convert", "in", "-o", "out", "-q", "--report", report]);
+        assert_eq!(o.status.code(), Some(code), "{report}: {}", String::from_utf8_lossy(&o.stderr));
+        assert!(String::from_utf8_lossy(&o.stderr).contains(report));
+    }
+    assert_eq!(std::fs::read(d.join("in/seq/anim.pc2")).unwrap(), cache_before);
+    assert!(!d.join("out").exists(), "refused before converting anything");
+}

@@ -166,8 +166,57 @@ fn refuses_to_overwrite_its_input() {
     std::fs::copy(fox(), &p).unwrap();
     std::fs::copy(golden_dir().join("riggedsimple/mesh.obj"), d.join("mesh.obj")).unwrap();
     let before = std::fs::read(&p).unwrap();
-    assert_eq!(exit_code(&["convert", p.to_str().unwrap(), "-o", p.to_str().unwrap()]), 2);
+    let mesh_before = std::fs::read(d.join("mesh.obj")).unwrap();
+    let (input, mesh, glb) = (p.to_str().unwrap(), d.join("mesh.obj"), d.join("a.glb"));
+    let (mesh, glb) = (mesh.to_str().unwrap(), glb.to_str().unwrap());
+    // An output, a report or a preview on any file the conversion reads is refused, and so
+    // is a cache folder whose mesh.obj or anim.pc2 would replace the input's.
+    for args in [
+        vec!["convert", input, "-o", input],
+        vec!["convert", input, "-o", glb, "--report", input],
+        vec!["convert", input, "-o", glb, "--report", mesh],
+        vec!["convert", input, "-o", glb, "--preview", mesh],
+        vec!["cache", input, "-o", d.to_str().unwrap()],
+    ] {
+        assert_eq!(exit_code(&args), 2, "{args:?}");
+    }
     assert_eq!(std::fs::read(&p).unwrap(), before);
+    assert_eq!(std::fs::read(d.join("mesh.obj")).unwrap(), mesh_before);
+    assert!(!d.join("a.glb").exists());
+}
+
+#[test]
+fn refuses_destinations_before_any_work() {
+    let d = tmp("destinations");
+    let (input, good, report) = (fox(), d.join("good.glb"), d.join("r.json"));
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "convert",
+            input.to_str().unwrap(),
+            "-q",
+            "-o",
+            good.to_str().unwrap(),
+            "--report",
+            report.to_str().unwrap(),
+        ];
+        args.extend(extra);
+        let o = rigmo().args(&args).output().unwrap();
+        (o.status.code(), String::from_utf8_lossy(&o.stderr).into_owned())
+    };
+    let missing = d.join("no-such-folder/b.glb");
+    let (code, err) = run(&["-o", missing.to_str().unwrap()]);
+    assert_eq!(code, Some(5), "{err}");
+    assert!(err.contains("no-such-folder does not exist"), "{err}");
+    // The same file named twice, here through `..`, is refused as well.
+    let again = d.join("sub/../good.glb");
+    std::fs::create_dir_all(d.join("sub")).unwrap();
+    let (code, err) = run(&["-o", again.to_str().unwrap()]);
+    assert_eq!(code, Some(2), "{err}");
+    // Neither run wrote its first output or its report: both stopped before the solve.
+    assert!(!good.exists() && !report.exists());
+    let mut left: Vec<_> = std::fs::read_dir(&d).unwrap().map(|e| e.unwrap().file_name()).collect();
+    left.sort();
+    assert_eq!(left, ["sub"], "the checks leave no probe file behind");
 }
 
 #[test]
