@@ -744,28 +744,31 @@ pub(crate) fn check_outputs(outputs: &[PathBuf]) -> Result<Vec<OutputKind>, Conv
     Ok(kinds)
 }
 
-/// Every path a conversion writes: its outputs (an OBJ folder as the frame files it holds),
-/// then `--report` and `--preview`.
+/// Every path a conversion writes: its outputs (a `.gltf` with the `.bin` beside it, an OBJ
+/// folder as the frame files it holds), then `--report` and `--preview`.
 pub(crate) fn conversion_destinations(
     outputs: &[PathBuf],
     kinds: &[OutputKind],
     report: Option<&Path>,
     preview: Option<&Path>,
 ) -> Vec<Destination> {
-    let mut all: Vec<Destination> = outputs
-        .iter()
-        .zip(kinds)
-        .map(|(path, kind)| match kind {
-            OutputKind::ObjFolder => Destination {
+    let mut all: Vec<Destination> = Vec::new();
+    for (path, kind) in outputs.iter().zip(kinds) {
+        match kind {
+            OutputKind::ObjFolder => all.push(Destination {
                 path: path.clone(),
                 option: "output",
                 shape: Shape::Folder {
                     writes: destinations::is_frame_file,
                 },
-            },
-            _ => Destination::file(path, "output"),
-        })
-        .collect();
+            }),
+            OutputKind::Gltf => {
+                all.push(Destination::file(path, "output"));
+                all.push(Destination::file(&path.with_extension("bin"), "output"));
+            }
+            _ => all.push(Destination::file(path, "output")),
+        }
+    }
     all.extend(report.map(|p| Destination::file(p, "report")));
     all.extend(preview.map(|p| Destination::file(p, "preview")));
     all
