@@ -457,9 +457,9 @@ fn run_cache(args: CacheArgs) -> Result<i32, ConvertError> {
         CacheFormat::Sequence => is_sequence_file,
         CacheFormat::ObjFolder => destinations::is_frame_file,
     };
-    let inputs = readers::dependencies(&args.input.input, &read_options(&args.input, &Settings::default()))?;
+    let deps = readers::dependencies(&args.input.input, &read_options(&args.input, &Settings::default()))?;
     destinations::check(
-        &inputs,
+        &destinations::read_paths(&args.input.input, &deps),
         &[Destination {
             path: args.output.clone(),
             option: "output",
@@ -978,7 +978,7 @@ fn run_convert(args: ConvertArgs) -> Result<i32, ConvertError> {
     }
     let kinds = check_outputs(&args.outputs)?;
     destinations::check(
-        &deps,
+        &destinations::read_paths(&args.input.input, &deps),
         &conversion_destinations(&args.outputs, &kinds, args.report.as_deref(), args.preview.as_deref()),
     )?;
     if let Some(png) = &args.preview {

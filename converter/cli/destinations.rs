@@ -36,6 +36,14 @@ pub(crate) fn is_frame_file(name: &str) -> bool {
         .is_some_and(|digits| !digits.is_empty() && digits.bytes().all(|b| b.is_ascii_digit()))
 }
 
+/// What a run reads, for [`check`]: the files `--deps` lists and the input path itself, so
+/// that an OBJ-folder input (or a folder holding one cache) is never written into.
+pub(crate) fn read_paths(input: &Path, deps: &[PathBuf]) -> Vec<PathBuf> {
+    let mut all = deps.to_vec();
+    all.push(input.to_path_buf());
+    all
+}
+
 /// The folder a file path lives in (`.` for a bare name).
 pub(crate) fn parent_dir(path: &Path) -> &Path {
     path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."))
@@ -82,7 +90,12 @@ pub(crate) fn check(inputs: &[PathBuf], destinations: &[Destination]) -> Result<
             }
         });
         if let Some(input) = clobbered {
-            return Err(refuse(d, format!("would overwrite the input file {}", input.display())));
+            let what = if input.is_dir() {
+                "write into the input folder"
+            } else {
+                "overwrite the input file"
+            };
+            return Err(refuse(d, format!("would {what} {}", input.display())));
         }
         if let Some((_, earlier)) = seen.iter().find(|(p, _)| *p == at) {
             return Err(refuse(
@@ -167,6 +180,14 @@ mod tests {
             shape: Shape::Folder { writes: is_frame_file },
         };
         assert_eq!(check(&inputs, &[folder]).unwrap_err().exit_code(), 2);
+        // An OBJ folder written into an input folder would add frames to that input.
+        let into_input = Destination {
+            path: dir.clone(),
+            option: "output",
+            shape: Shape::Folder { writes: is_frame_file },
+        };
+        let err = check(&read_paths(&dir, &[cache.clone()]), &[into_input]).unwrap_err();
+        assert!(err.to_string().contains("would write into the input folder"), "{err}");
         let a = dir.join("a.glb");
         let again = dir.join("sub").join("..").join("a.glb");
         std::fs::create_dir_all(dir.join("sub")).unwrap();

@@ -362,7 +362,7 @@ pub fn run_generate(args: GenerateArgs) -> Result<i32, ConvertError> {
         animation: args.input.animation,
         abc_path: args.input.abc_path.clone(),
     };
-    let mut inputs = readers::dependencies(&args.input.input, &read_opts)?;
+    let mut inputs = crate::destinations::read_paths(&args.input.input, &readers::dependencies(&args.input.input, &read_opts)?);
     inputs.extend([args.dit.clone(), args.vae.clone()]);
     crate::destinations::check(&inputs, &conversion_destinations(&args.outputs, &kinds, None, None))?;
     let mesh = readers::read_input(&args.input.input, &read_opts)?;

@@ -177,6 +177,8 @@ fn refuses_to_overwrite_its_input() {
         vec!["convert", input, "-o", glb, "--report", mesh],
         vec!["convert", input, "-o", glb, "--preview", mesh],
         vec!["cache", input, "-o", d.to_str().unwrap()],
+        // The folder holding the cache is itself the input: no OBJ frames are written into it.
+        vec!["convert", d.to_str().unwrap(), "-o", d.to_str().unwrap()],
     ] {
         assert_eq!(exit_code(&args), 2, "{args:?}");
     }
