@@ -186,7 +186,7 @@ mod tests {
             option: "output",
             shape: Shape::Folder { writes: is_frame_file },
         };
-        let err = check(&read_paths(&dir, &[cache.clone()]), &[into_input]).unwrap_err();
+        let err = check(&read_paths(&dir, std::slice::from_ref(&cache)), &[into_input]).unwrap_err();
         assert!(err.to_string().contains("would write into the input folder"), "{err}");
         let a = dir.join("a.glb");
         let again = dir.join("sub").join("..").join("a.glb");
