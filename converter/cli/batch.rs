@@ -138,6 +138,14 @@ pub fn run(args: &ConvertArgs, settings: &Settings) -> Result<i32, ConvertError>
             crate::commands::check_preview_available(png)?;
         }
     }
+    // An output folder that cannot be made or written fails the batch before any asset, with
+    // exit 5, rather than failing every asset (exit 6).
+    destinations::check_writable(&out_dir, destinations::Shape::Folder { writes: |_| true })?;
+    std::fs::create_dir_all(&out_dir).map_err(|e| ConvertError::Write {
+        path: out_dir.clone(),
+        message: e.to_string(),
+    })?;
+    destinations::probe_folder(&out_dir, "rigmo-batch", &out_dir)?;
     let jobs = settings
         .jobs
         .unwrap_or_else(|| std::thread::available_parallelism().map(|n| n.get()).unwrap_or(1));

@@ -129,8 +129,13 @@ pub(crate) fn check_writable(path: &Path, shape: Shape) -> Result<(), ConvertErr
         let what = if dir.exists() { "is not a folder" } else { "does not exist" };
         return Err(cannot_write(path, format!("{} {what}", dir.display())));
     }
-    // A probe file, removed at once, finds a read-only folder before the work rather than after.
     let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    probe_folder(dir, &name, path)
+}
+
+/// Creates and at once removes a file in `dir`, which finds a read-only folder before the
+/// work rather than after; a failure is reported against `path`.
+pub(crate) fn probe_folder(dir: &Path, name: &str, path: &Path) -> Result<(), ConvertError> {
     let probe = dir.join(format!(".{name}.probe-{}", std::process::id()));
     match std::fs::OpenOptions::new().write(true).create_new(true).open(&probe) {
         Ok(_) => {

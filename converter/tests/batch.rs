@@ -317,4 +317,9 @@ fn batch_report_may_not_land_on_an_input_or_an_asset_output() {
     }
     assert_eq!(std::fs::read(d.join("in/seq/anim.pc2")).unwrap(), cache_before);
     assert!(!d.join("out").exists(), "refused before converting anything");
+    // An output folder that is a file fails the batch with exit 5, not every asset (exit 6).
+    std::fs::write(d.join("taken"), b"").unwrap();
+    let o = run(&d, &["convert", "in", "-o", "taken", "-q"]);
+    assert_eq!(o.status.code(), Some(5), "{}", String::from_utf8_lossy(&o.stderr));
+    assert!(String::from_utf8_lossy(&o.stderr).contains("taken: cannot write"));
 }
