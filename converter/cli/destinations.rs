@@ -119,6 +119,10 @@ pub(crate) fn check_writable(path: &Path, shape: Shape) -> Result<(), ConvertErr
         if path.exists() && !path.is_dir() {
             return Err(cannot_write(path, "exists and is not a folder".into()));
         }
+        // The folder is made when it is written, which fails where a file stands in its way.
+        if let Some(file) = path.ancestors().skip(1).find(|a| a.exists()).filter(|a| !a.is_dir()) {
+            return Err(cannot_write(path, format!("{} is not a folder", file.display())));
+        }
         return Ok(());
     }
     if path.is_dir() {
@@ -208,6 +212,13 @@ mod tests {
                 .exit_code(),
             5
         );
+        let under_a_file = Destination {
+            path: cache.join("frames"),
+            option: "output",
+            shape: Shape::Folder { writes: is_frame_file },
+        };
+        let err = check(&[], &[under_a_file]).unwrap_err();
+        assert!(err.to_string().contains("anim.pc2 is not a folder"), "{err}");
         check(
             &inputs,
             &[Destination::file(&a, "output"), Destination::file(&dir.join("a.json"), "report")],
