@@ -113,26 +113,13 @@ pub fn run(args: &ConvertArgs, settings: &Settings) -> Result<i32, ConvertError>
     if let Some(first) = planned.first() {
         check_outputs(&first.outputs)?;
         if let Some(path) = &args.report {
-            let at = destinations::resolved(path);
             let read_opts = read_options(&args.input, settings);
-            let mut inputs = Vec::new();
+            let (mut inputs, mut written) = (Vec::new(), Vec::new());
             for p in &planned {
-                if let Some(o) = p
-                    .outputs
-                    .iter()
-                    .chain([&p.report_path])
-                    .chain(&p.preview)
-                    .find(|o| destinations::resolved(o) == at)
-                {
-                    let report = Destination::file(path, "report");
-                    return Err(destinations::refuse(
-                        &report,
-                        format!("would overwrite the asset output {}", o.display()),
-                    ));
-                }
                 inputs.extend(input_files(&p.asset.input, &read_opts, settings)?);
+                written.extend(p.outputs.iter().chain([&p.report_path]).chain(&p.preview).cloned());
             }
-            destinations::check(&inputs, &[Destination::file(path, "report")])?;
+            destinations::check(&inputs, &written, &[Destination::file(path, "report")])?;
         }
         if let Some(png) = &first.preview {
             crate::commands::check_preview_available(png)?;

@@ -148,6 +148,19 @@ pub struct InputArgs {
     pub abc_path: Option<String>,
 }
 
+impl InputArgs {
+    /// How to read the input, with `--fps` as given (a conversion's fps may come from
+    /// `--config` instead: [`read_options`]).
+    pub(crate) fn read_options(&self) -> ReadOptions {
+        ReadOptions {
+            mesh: self.mesh.clone(),
+            fps: self.fps,
+            animation: self.animation,
+            abc_path: self.abc_path.clone(),
+        }
+    }
+}
+
 #[derive(Clone, Copy, Debug, ValueEnum)]
 pub enum WeightsArg {
     U8,
@@ -457,9 +470,10 @@ fn run_cache(args: CacheArgs) -> Result<i32, ConvertError> {
         CacheFormat::Sequence => is_sequence_file,
         CacheFormat::ObjFolder => destinations::is_frame_file,
     };
-    let deps = readers::dependencies(&args.input.input, &read_options(&args.input, &Settings::default()))?;
+    let deps = readers::dependencies(&args.input.input, &args.input.read_options())?;
     destinations::check(
         &destinations::read_paths(&args.input.input, &deps),
+        &[],
         &[Destination {
             path: args.output.clone(),
             option: "output",
@@ -526,15 +540,7 @@ fn read(args: &InputArgs) -> Result<AnimatedMesh, ConvertError> {
             });
         }
     }
-    readers::read_input(
-        &args.input,
-        &ReadOptions {
-            mesh: args.mesh.clone(),
-            animation: args.animation,
-            abc_path: args.abc_path.clone(),
-            fps: args.fps,
-        },
-    )
+    readers::read_input(&args.input, &args.read_options())
 }
 
 fn run_inspect(args: InspectArgs) -> Result<i32, ConvertError> {
@@ -910,7 +916,7 @@ pub(crate) fn render_preview(data: &serde_json::Value, png: &Path) -> Result<(),
         path: png.to_path_buf(),
         message,
     };
-    let dir = png.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let dir = writers::parent_dir(png);
     let stem = png.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     let tmp_json = dir.join(format!(".{stem}.tmp-{}.json", std::process::id()));
     let tmp_png = dir.join(format!(".{stem}.tmp-{}.png", std::process::id()));
@@ -979,6 +985,7 @@ fn run_convert(args: ConvertArgs) -> Result<i32, ConvertError> {
     let kinds = check_outputs(&args.outputs)?;
     destinations::check(
         &destinations::read_paths(&args.input.input, &deps),
+        &[],
         &conversion_destinations(&args.outputs, &kinds, args.report.as_deref(), args.preview.as_deref()),
     )?;
     if let Some(png) = &args.preview {

@@ -2,6 +2,7 @@
 //! large mesh, and it should not end in exit 5 over a missing folder, nor write a report
 //! over the cache it reports on.
 
+use rigmo_converter::writers::parent_dir;
 use rigmo_converter::ConvertError;
 use std::path::{Path, PathBuf};
 
@@ -44,14 +45,9 @@ pub(crate) fn read_paths(input: &Path, deps: &[PathBuf]) -> Vec<PathBuf> {
     all
 }
 
-/// The folder a file path lives in (`.` for a bare name).
-pub(crate) fn parent_dir(path: &Path) -> &Path {
-    path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."))
-}
-
 /// Where `path` is or will be: resolved through links and `..` as far as it exists, so that
 /// `a.glb` and `./x/../a.glb` compare equal before either is written.
-pub(crate) fn resolved(path: &Path) -> PathBuf {
+fn resolved(path: &Path) -> PathBuf {
     if let Ok(p) = path.canonicalize() {
         return p;
     }
@@ -61,7 +57,7 @@ pub(crate) fn resolved(path: &Path) -> PathBuf {
     }
 }
 
-pub(crate) fn refuse(d: &Destination, reason: String) -> ConvertError {
+fn refuse(d: &Destination, reason: String) -> ConvertError {
     ConvertError::Rig {
         path: d.path.clone(),
         source: rigmo::RigError::InvalidOption { name: d.option, reason },
@@ -75,14 +71,18 @@ fn cannot_write(path: &Path, message: String) -> ConvertError {
     }
 }
 
-/// Refuses destinations that would overwrite one of `inputs` or each other (exit 2), and
-/// ones that cannot be written: a missing folder, a file path that is a folder, a folder that
-/// takes no new file (exit 5).
-pub(crate) fn check(inputs: &[PathBuf], destinations: &[Destination]) -> Result<(), ConvertError> {
+/// Refuses destinations that would overwrite one of `inputs`, each other, or one of
+/// `written_elsewhere` (paths the run writes later, in folders it has not made yet: a
+/// batch's per-asset outputs) (exit 2), and ones that cannot be written: a missing folder,
+/// a file path that is a folder, a folder that takes no new file (exit 5).
+pub(crate) fn check(inputs: &[PathBuf], written_elsewhere: &[PathBuf], destinations: &[Destination]) -> Result<(), ConvertError> {
     let inputs: Vec<PathBuf> = inputs.iter().filter_map(|p| p.canonicalize().ok()).collect();
     let mut seen: Vec<(PathBuf, &Destination)> = Vec::new();
     for d in destinations {
         let at = resolved(&d.path);
+        if let Some(other) = written_elsewhere.iter().find(|o| resolved(o) == at) {
+            return Err(refuse(d, format!("would overwrite the output {}", other.display())));
+        }
         let clobbered = inputs.iter().find(|i| match d.shape {
             Shape::File => **i == at,
             Shape::Folder { writes } => {
@@ -177,7 +177,7 @@ mod tests {
         std::fs::write(&cache, b"x").unwrap();
         std::fs::write(dir.join("frame_3.obj"), b"v 0 0 0\n").unwrap();
         let inputs = vec![cache.clone(), dir.join("frame_3.obj")];
-        let err = check(&inputs, &[Destination::file(&cache, "report")]).unwrap_err();
+        let err = check(&inputs, &[], &[Destination::file(&cache, "report")]).unwrap_err();
         assert_eq!(err.exit_code(), 2);
         assert!(
             err.to_string().contains("invalid option report: would overwrite the input file"),
@@ -188,26 +188,31 @@ mod tests {
             option: "output",
             shape: Shape::Folder { writes: is_frame_file },
         };
-        assert_eq!(check(&inputs, &[folder]).unwrap_err().exit_code(), 2);
+        assert_eq!(check(&inputs, &[], &[folder]).unwrap_err().exit_code(), 2);
         // An OBJ folder written into an input folder would add frames to that input.
         let into_input = Destination {
             path: dir.clone(),
             option: "output",
             shape: Shape::Folder { writes: is_frame_file },
         };
-        let err = check(&read_paths(&dir, std::slice::from_ref(&cache)), &[into_input]).unwrap_err();
+        let err = check(&read_paths(&dir, std::slice::from_ref(&cache)), &[], &[into_input]).unwrap_err();
         assert!(err.to_string().contains("would write into the input folder"), "{err}");
         let a = dir.join("a.glb");
         let again = dir.join("sub").join("..").join("a.glb");
         std::fs::create_dir_all(dir.join("sub")).unwrap();
-        let err = check(&inputs, &[Destination::file(&a, "output"), Destination::file(&again, "report")]).unwrap_err();
+        let err = check(
+            &inputs,
+            &[],
+            &[Destination::file(&a, "output"), Destination::file(&again, "report")],
+        )
+        .unwrap_err();
         assert!(err.to_string().contains("the same file as an earlier --output"), "{err}");
         let missing = dir.join("no-such-folder").join("a.glb");
-        let err = check(&inputs, &[Destination::file(&missing, "output")]).unwrap_err();
+        let err = check(&inputs, &[], &[Destination::file(&missing, "output")]).unwrap_err();
         assert_eq!(err.exit_code(), 5);
         assert!(err.to_string().contains("does not exist"), "{err}");
         assert_eq!(
-            check(&inputs, &[Destination::file(&dir.join("sub"), "output")])
+            check(&inputs, &[], &[Destination::file(&dir.join("sub"), "output")])
                 .unwrap_err()
                 .exit_code(),
             5
@@ -217,10 +222,11 @@ mod tests {
             option: "output",
             shape: Shape::Folder { writes: is_frame_file },
         };
-        let err = check(&[], &[under_a_file]).unwrap_err();
+        let err = check(&[], &[], &[under_a_file]).unwrap_err();
         assert!(err.to_string().contains("anim.pc2 is not a folder"), "{err}");
         check(
             &inputs,
+            &[],
             &[Destination::file(&a, "output"), Destination::file(&dir.join("a.json"), "report")],
         )
         .unwrap();

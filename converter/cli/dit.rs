@@ -356,15 +356,10 @@ fn rig_from_tracks(prepared: &Prepared, influences: &[Influences], root: &[Rigid
 
 pub fn run_generate(args: GenerateArgs) -> Result<i32, ConvertError> {
     let kinds = check_outputs(&args.outputs)?;
-    let read_opts = ReadOptions {
-        mesh: args.input.mesh.clone(),
-        fps: args.input.fps,
-        animation: args.input.animation,
-        abc_path: args.input.abc_path.clone(),
-    };
+    let read_opts = args.input.read_options();
     let mut inputs = crate::destinations::read_paths(&args.input.input, &readers::dependencies(&args.input.input, &read_opts)?);
     inputs.extend([args.dit.clone(), args.vae.clone()]);
-    crate::destinations::check(&inputs, &conversion_destinations(&args.outputs, &kinds, None, None))?;
+    crate::destinations::check(&inputs, &[], &conversion_destinations(&args.outputs, &kinds, None, None))?;
     let mesh = readers::read_input(&args.input.input, &read_opts)?;
     mesh.validate()?;
     let vae = load_network(&args.vae)?;

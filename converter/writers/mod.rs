@@ -10,13 +10,18 @@ use crate::ConvertError;
 use std::io::Write;
 use std::path::Path;
 
+/// The folder a file path lives in (`.` for a bare name), where its temporary file goes.
+pub fn parent_dir(path: &Path) -> &Path {
+    path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."))
+}
+
 /// Writes `bytes` to `path` via `path.tmp-<pid>` + rename.
 pub fn write_atomic(path: &Path, bytes: &[u8]) -> Result<(), ConvertError> {
     let err = |e: std::io::Error| ConvertError::Write {
         path: path.to_path_buf(),
         message: e.to_string(),
     };
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let dir = parent_dir(path);
     let name = path.file_name().ok_or_else(|| ConvertError::Write {
         path: path.to_path_buf(),
         message: "not a file name".into(),

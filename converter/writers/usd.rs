@@ -152,7 +152,7 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &UsdOptions) 
 /// Temporary names beside `path` that keep its extension (OpenUSD picks the file format
 /// from it): `.name.tmp-<pid>.ext`.
 fn temp_path(path: &Path, ext: &str) -> PathBuf {
-    let dir = path.parent().filter(|p| !p.as_os_str().is_empty()).unwrap_or(Path::new("."));
+    let dir = super::parent_dir(path);
     let stem = path.file_stem().map(|s| s.to_string_lossy().into_owned()).unwrap_or_default();
     dir.join(format!(".{stem}.tmp-{}.{ext}", std::process::id()))
 }
