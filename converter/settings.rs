@@ -61,10 +61,7 @@ impl Settings {
         let settings: Settings = if is_toml {
             toml::from_str(text).map_err(|e| ConvertError::Parse {
                 path: path.to_path_buf(),
-                line: e
-                    .span()
-                    .map(|s| text[..s.start.min(text.len())].lines().count().max(1))
-                    .unwrap_or(0),
+                line: e.span().map(|s| line_of(text, s.start)).unwrap_or(0),
                 message: e.message().to_string(),
             })?
         } else {
@@ -130,6 +127,12 @@ impl Settings {
     }
 }
 
+/// The 1-based line holding byte `offset` of `text`. Counting the newlines before it, not
+/// `lines()`, keeps a span that starts a line (an unknown key at column 0) on its own line.
+fn line_of(text: &str, offset: usize) -> usize {
+    text.as_bytes()[..offset.min(text.len())].iter().filter(|&&b| b == b'\n').count() + 1
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -174,6 +177,20 @@ mod tests {
         std::fs::write(&p, "bonez = 3\n").unwrap();
         let e = Settings::load(&p).unwrap_err().to_string();
         assert!(e.contains("bonez"), "{e}");
+        // The line named is the offending key's own, at column 0 or indented, at the top
+        // level or in a table, and for an inline table the line that holds it.
+        for (text, line) in [
+            ("# preset\nweights = \"u16\"\nfoo = 1\n", 3),
+            ("weights = \"u16\"\n\n[solver]\nbones = 16\nbonez = 3\nseed = 1\n", 5),
+            ("[solver]\nbones = 16\n  bonez = 3\n", 3),
+            ("weights = \"u16\"\nsolver = { bones = 16, bonez = 2 }\n", 2),
+        ] {
+            std::fs::write(&p, text).unwrap();
+            match Settings::load(&p).unwrap_err() {
+                ConvertError::Parse { line: got, message, .. } => assert_eq!(got, line, "{text:?}: {message}"),
+                other => panic!("{text:?}: {other}"),
+            }
+        }
         std::fs::write(&p, "formats = [\"fbx\"]\n").unwrap();
         let e = Settings::load(&p).unwrap_err().to_string();
         assert!(e.contains("fbx"), "{e}");
