@@ -30,6 +30,24 @@ pub const DEFAULT_COARSE_VERTICES: usize = 3000;
 /// bind-pose rounds instead kept the same search on all of 7 of those meshes (session 27).
 pub const DEFAULT_COARSE_TRIES: usize = 2;
 
+/// How many times [`super::AUTO_ITERATION_WORK`] the full-mesh alternation after a coarse
+/// search may spend under `--iterations auto` ([`super::Iterations::full_mesh_limit`];
+/// the bind-pose rounds' bound follows it). On a large mesh that alternation is where the
+/// bound bites: cesiumman_walk subdivided twice (41,154 × 59) ran its whole bound of 123
+/// iterations still gaining 0.3% per iteration, then all 246 bind-pose rounds. With twice
+/// the work, over six meshes of 8,640-41,154 vertices (`tools/large_caches.py`: the
+/// subdivided shared sequences cesiumman_walk ×1 and ×2, fox_run ×2, morphsphere ×2 and
+/// sydney_md2 ×3, and the `jelly` soft body), E_RMS was 0.937× in geometric mean at seed
+/// 0 (cesium ×2 0.852×, morphsphere ×2 0.866×, cesium ×1 0.942×, the others 0.98-1.00×)
+/// for about 1.4× the time, and 0.980× at seed 1 over five of them for 1.33×; none ended
+/// worse. Four meshes whose bound was already near 1000, or whose solve had stopped
+/// gaining (6,890-8,640 vertices), kept their E_RMS for 1.08× the time. Twice the
+/// alternation alone gave most of the gain (cesium ×2 0.886×), twice the bind-pose
+/// rounds alone little (0.965×). The coarse searches already run up to
+/// [`super::AUTO_ITERATIONS_MAX`] on their few thousand vertices (session-31 note on
+/// issue 6).
+pub const FULL_MESH_WORK_FACTOR: f64 = 2.0;
+
 /// The fewest subsample vertices per requested bone. A subsample caps the bones the
 /// search can place (one per vertex at most), and each needs enough vertices to pin its
 /// motion and its blends with its neighbours: 3 vertices of a 160-vertex mesh left 2 of 32

@@ -160,11 +160,21 @@ pub const AUTO_ITERATIONS_MAX: usize = 1000;
 impl Iterations {
     /// The bound for a sequence of `vertices` × `frames`.
     pub fn limit(self, vertices: usize, frames: usize) -> usize {
+        self.limit_for_work(vertices, frames, AUTO_ITERATION_WORK)
+    }
+
+    /// The bound of the full-mesh alternation that follows a coarse search: `Auto` spends
+    /// [`coarse::FULL_MESH_WORK_FACTOR`] times the work there, within the same range.
+    pub fn full_mesh_limit(self, vertices: usize, frames: usize) -> usize {
+        self.limit_for_work(vertices, frames, coarse::FULL_MESH_WORK_FACTOR * AUTO_ITERATION_WORK)
+    }
+
+    fn limit_for_work(self, vertices: usize, frames: usize, budget: f64) -> usize {
         match self {
             Iterations::Fixed(n) => n,
             Iterations::Auto => {
                 let work = (vertices.max(1) as f64) * (frames.max(1) as f64);
-                ((AUTO_ITERATION_WORK / work).floor() as usize).clamp(AUTO_ITERATIONS_MIN, AUTO_ITERATIONS_MAX)
+                ((budget / work).floor() as usize).clamp(AUTO_ITERATIONS_MIN, AUTO_ITERATIONS_MAX)
             }
         }
     }
@@ -387,10 +397,12 @@ pub struct SolveReport {
     /// alternation, and the least useful one, moved when the solve stalled.
     pub bones_reseeded: usize,
     pub iterations: usize,
-    /// The bound `iterations` was held to (`SolverConfig::iterations` for this sequence).
+    /// The bound `iterations` was held to (`SolverConfig::iterations` for this sequence;
+    /// after a coarse search, [`Iterations::full_mesh_limit`]).
     pub iteration_limit: usize,
-    /// The stall level of the full-mesh alternation and the bind-pose rounds
-    /// (`SolverConfig::tolerance` at `iteration_limit`).
+    /// The stall level of the full-mesh alternation (`SolverConfig::tolerance` at
+    /// [`Iterations::limit`] of this sequence, which is `iteration_limit` unless a coarse
+    /// search ran).
     pub tolerance: f64,
     /// Vertices of the coarse search ([`coarse`]); 0 when the whole solve ran on all of them.
     pub coarse_vertices: usize,
@@ -634,10 +646,17 @@ pub fn solve_with_proposal(
         set_aside_iterations: coarse_state.set_aside.1,
         ..report
     };
+    // The stall level stays the sequence's own (`report.tolerance`): the longer bound only
+    // lets a solve that still gains at that level go on.
+    let full_limit = cfg.iterations.full_mesh_limit(n, t_count);
+    let report = SolveReport {
+        iteration_limit: full_limit,
+        ..report
+    };
     let influences = coarse::lift(&coarse_state.influences, &sub.nearest);
     let mut state = State::start(seq, influences, coarse_state.world, coarse_state.k, diag);
     state.reseeded = coarse_state.reseeded;
-    alternate(seq, cfg, &mut state, limit, true, diag, progress);
+    alternate_within(seq, cfg, &mut state, full_limit, true, diag, full_limit, progress);
     Ok(finish(seq, cfg, state, report, k_req, diag, progress))
 }
 
@@ -1255,7 +1274,6 @@ fn descent_pace(history: &[f64], span: usize) -> f64 {
 /// best rig as it found it, and starts another cycle (the level back at its start) if it
 /// improved it. A stall is often a local minimum of the bone layout, not convergence: a
 /// bone whose removal costs little is worth more where the fit is worst.
-#[allow(clippy::too_many_arguments)]
 fn alternate(
     seq: &Sequence,
     cfg: &SolverConfig,
@@ -1265,9 +1283,27 @@ fn alternate(
     diag: f64,
     progress: &mut dyn FnMut(Progress),
 ) {
+    let bound = cfg.iterations.limit(seq.vertices, seq.frame_count);
+    alternate_within(seq, cfg, state, iterations, swaps, diag, bound, progress);
+}
+
+/// [`alternate`] in a stage of `bound` iterations (the full mesh's after a coarse search,
+/// [`Iterations::full_mesh_limit`]): bones stop being re-seeded in its last iterations and
+/// progress counts against it, while the stall level stays the sequence's own.
+#[allow(clippy::too_many_arguments)]
+fn alternate_within(
+    seq: &Sequence,
+    cfg: &SolverConfig,
+    state: &mut State,
+    iterations: usize,
+    swaps: bool,
+    diag: f64,
+    bound: usize,
+    progress: &mut dyn FnMut(Progress),
+) {
     let (n, t_count, k) = (seq.vertices, seq.frame_count, state.k);
-    let limit = cfg.iterations.limit(n, t_count);
-    let tolerance = cfg.tolerance.at(limit);
+    let limit = bound;
+    let tolerance = cfg.tolerance.at(cfg.iterations.limit(n, t_count));
     let mut influences = state.influences.clone();
     let mut world = state.world.clone();
     let mut err_now = state.err;

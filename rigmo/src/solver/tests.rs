@@ -606,6 +606,16 @@ fn automatic_iterations_shrink_with_the_sequence_within_their_bounds() {
     assert_eq!(mid, (AUTO_ITERATION_WORK / 800_000.0) as usize);
     assert!(auto.limit(10_000, 160) < mid, "more frames, fewer iterations");
     assert_eq!(Iterations::Fixed(7).limit(40_000, 120), 7, "a number is a number");
+    // After a coarse search the full mesh gets more work, within the same range.
+    let full = auto.full_mesh_limit(41_154, 59);
+    assert_eq!(
+        full,
+        (coarse::FULL_MESH_WORK_FACTOR * AUTO_ITERATION_WORK / (41_154.0 * 59.0)) as usize
+    );
+    assert!(full > auto.limit(41_154, 59));
+    assert_eq!(auto.full_mesh_limit(100, 10), AUTO_ITERATIONS_MAX);
+    assert_eq!(auto.full_mesh_limit(1_000_000, 1000), AUTO_ITERATIONS_MIN);
+    assert_eq!(Iterations::Fixed(7).full_mesh_limit(40_000, 120), 7);
     assert_eq!("auto".parse::<Iterations>(), Ok(Iterations::Auto));
     assert_eq!("12".parse::<Iterations>(), Ok(Iterations::Fixed(12)));
     assert!("-1".parse::<Iterations>().is_err());
@@ -710,6 +720,9 @@ fn a_coarse_search_then_the_full_mesh_fits_as_well_as_a_full_search() {
     .unwrap();
     assert_eq!(report.coarse_vertices, 120);
     assert!(report.coarse_iterations > 0);
+    let (n, t) = (seq.vertices, seq.frame_count);
+    assert_eq!(report.iteration_limit, coarse_cfg.iterations.full_mesh_limit(n, t));
+    assert_eq!(report.tolerance, coarse_cfg.tolerance.at(coarse_cfg.iterations.limit(n, t)));
     // The coarse search reports its iterations on the subsample, the refinement on all.
     assert_eq!(vertices_seen.first(), Some(&120));
     assert_eq!(vertices_seen.last(), Some(&rest.len()));
