@@ -656,7 +656,7 @@ pub fn solve_with_proposal(
     let influences = coarse::lift(&coarse_state.influences, &sub.nearest);
     let mut state = State::start(seq, influences, coarse_state.world, coarse_state.k, diag);
     state.reseeded = coarse_state.reseeded;
-    alternate_within(seq, cfg, &mut state, full_limit, true, diag, full_limit, progress);
+    alternate(seq, cfg, &mut state, full_limit, true, diag, progress);
     Ok(finish(seq, cfg, state, report, k_req, diag, progress))
 }
 
@@ -1274,6 +1274,11 @@ fn descent_pace(history: &[f64], span: usize) -> f64 {
 /// best rig as it found it, and starts another cycle (the level back at its start) if it
 /// improved it. A stall is often a local minimum of the bone layout, not convergence: a
 /// bone whose removal costs little is worth more where the fit is worst.
+///
+/// The stage's bound (bones stop being re-seeded in its last iterations; progress counts
+/// against it) is the sequence's own, or `iterations` where a stage asks for more: the
+/// full mesh after a coarse search ([`Iterations::full_mesh_limit`]). The stall level stays
+/// the sequence's own either way.
 fn alternate(
     seq: &Sequence,
     cfg: &SolverConfig,
@@ -1283,27 +1288,10 @@ fn alternate(
     diag: f64,
     progress: &mut dyn FnMut(Progress),
 ) {
-    let bound = cfg.iterations.limit(seq.vertices, seq.frame_count);
-    alternate_within(seq, cfg, state, iterations, swaps, diag, bound, progress);
-}
-
-/// [`alternate`] in a stage of `bound` iterations (the full mesh's after a coarse search,
-/// [`Iterations::full_mesh_limit`]): bones stop being re-seeded in its last iterations and
-/// progress counts against it, while the stall level stays the sequence's own.
-#[allow(clippy::too_many_arguments)]
-fn alternate_within(
-    seq: &Sequence,
-    cfg: &SolverConfig,
-    state: &mut State,
-    iterations: usize,
-    swaps: bool,
-    diag: f64,
-    bound: usize,
-    progress: &mut dyn FnMut(Progress),
-) {
     let (n, t_count, k) = (seq.vertices, seq.frame_count, state.k);
-    let limit = bound;
-    let tolerance = cfg.tolerance.at(cfg.iterations.limit(n, t_count));
+    let own_limit = cfg.iterations.limit(n, t_count);
+    let limit = own_limit.max(iterations);
+    let tolerance = cfg.tolerance.at(own_limit);
     let mut influences = state.influences.clone();
     let mut world = state.world.clone();
     let mut err_now = state.err;
