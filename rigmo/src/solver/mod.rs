@@ -637,20 +637,17 @@ pub fn solve_with_proposal(
         }
         None => coarse_search(&sub_seq, cfg, None, progress)?,
     };
+    // The stall level stays the sequence's own (`report.tolerance`): the longer bound only
+    // lets a solve that still gains at that level go on.
+    let full_limit = cfg.iterations.full_mesh_limit(n, t_count);
     let report = SolveReport {
+        iteration_limit: full_limit,
         coarse_vertices: sub_seq.vertices,
         coarse_iterations: coarse_state.iterations_done,
         coarse_e_rms,
         coarse_picked,
         set_aside_starts: coarse_state.set_aside.0,
         set_aside_iterations: coarse_state.set_aside.1,
-        ..report
-    };
-    // The stall level stays the sequence's own (`report.tolerance`): the longer bound only
-    // lets a solve that still gains at that level go on.
-    let full_limit = cfg.iterations.full_mesh_limit(n, t_count);
-    let report = SolveReport {
-        iteration_limit: full_limit,
         ..report
     };
     let influences = coarse::lift(&coarse_state.influences, &sub.nearest);
