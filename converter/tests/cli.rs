@@ -5,7 +5,7 @@ mod common;
 use common::{golden_dir, rigmo};
 use std::path::{Path, PathBuf};
 
-fn tmp(name: &str) -> PathBuf {
+fn tmp(name: &str) -> common::Scratch {
     common::tmp("cli", name)
 }
 

@@ -115,12 +115,37 @@ pub fn rigmo() -> std::process::Command {
     std::process::Command::new(env!("CARGO_BIN_EXE_rigmo"))
 }
 
+/// A temporary folder that is removed when the test passes and kept, for a look at what
+/// the test wrote, when it fails.
+pub struct Scratch(PathBuf);
+
+impl std::ops::Deref for Scratch {
+    type Target = Path;
+    fn deref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl AsRef<Path> for Scratch {
+    fn as_ref(&self) -> &Path {
+        &self.0
+    }
+}
+
+impl Drop for Scratch {
+    fn drop(&mut self) {
+        if !std::thread::panicking() {
+            let _ = std::fs::remove_dir_all(&self.0);
+        }
+    }
+}
+
 /// A fresh, empty temporary folder named after the test binary's process and `name`.
-pub fn tmp(prefix: &str, name: &str) -> PathBuf {
+pub fn tmp(prefix: &str, name: &str) -> Scratch {
     let d = std::env::temp_dir().join(format!("rigmo-{prefix}-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
-    d
+    Scratch(d)
 }
 
 /// POSITION as stored: float, or the integer types KHR_mesh_quantization allows (read as
