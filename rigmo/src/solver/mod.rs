@@ -1155,7 +1155,13 @@ const SWAP_LEVEL_START: f64 = 10.0;
 /// Each swap that does not pay divides the stall level by this, so after two the solve is
 /// back at `tolerance`, where the next unpaid stall ends the swap cycle (and the solve,
 /// unless the cycle improved the best rig). Where swaps keep failing (smooth soft bodies)
-/// the plain descent gets the iterations.
+/// the plain descent gets the iterations. A swap that gains nothing at all sets the level
+/// to `tolerance` instead, and more such swaps keep it there, so a solve whose every swap
+/// fails outright swaps on to its bound (cesium1 cut to 6,890 vertices: 12 in a row from
+/// iteration 248 of 1000). Ending the cycle there gave 0.93-1.04× the E_RMS over five
+/// caches of 6,890-11,920 vertices, no gain overall; also asking each cycle to gain
+/// `tolerance` per iteration saved up to 44% of the time but lost 7-21% of E_RMS on three
+/// of them (session-32 note on issue 6).
 const SWAP_LEVEL_STEP: f64 = 3.162_277_660_168_379_5; // √10
 
 /// The default [`SolverConfig::extrapolation`]. Against none, at the other defaults
@@ -1266,7 +1272,8 @@ fn descent_pace(history: &[f64], span: usize) -> f64 {
 /// to the region holding the most error ([`swap_weakest_bone`]) and the alternation goes on. A swap
 /// pays when, [`SWAP_MIN_ITERATIONS`] or more iterations later, the best rig beats the
 /// pace the descent had before it; one that does not pay sends the solve back to the best
-/// rig, lowers the level by [`SWAP_LEVEL_STEP`], and the next swap tries the next-ranked
+/// rig, lowers the level by [`SWAP_LEVEL_STEP`] (to `tolerance` where it gained nothing at
+/// all), and the next swap tries the next-ranked
 /// region. Below `tolerance` the swap cycle is over: the solve stops if the cycle left the
 /// best rig as it found it, and starts another cycle (the level back at its start) if it
 /// improved it. A stall is often a local minimum of the bone layout, not convergence: a
