@@ -138,7 +138,6 @@ fn batch_converts_mirrors_carries_on_and_reports() {
         "{deps}"
     );
     assert_eq!(deps.lines().count(), 3);
-    std::fs::remove_dir_all(&d).unwrap();
 }
 
 fn strip_timings(mut v: Value) -> Value {
@@ -201,7 +200,6 @@ fn batch_output_and_reports_do_not_depend_on_jobs() {
     let a = strip_timings(load(&runs[0].join("b.json")));
     let b = strip_timings(load(&runs[1].join("b.json")));
     assert_eq!(a, b, "batch reports differ beyond timings");
-    std::fs::remove_dir_all(&d).unwrap();
 }
 
 #[test]
@@ -245,7 +243,6 @@ fn single_report_matches_the_schema_and_hash_tracks_inputs() {
         a["input"]["content_hash"], j["input"]["content_hash"],
         "--jobs never changes the output"
     );
-    std::fs::remove_dir_all(&d).unwrap();
 }
 
 #[test]
@@ -302,7 +299,6 @@ fn config_files_set_defaults_flags_override_and_print_shows_them() {
     let err = String::from_utf8_lossy(&o.stderr);
     assert!(err.contains("bonez") && err.contains("bad.toml"), "{err}");
     assert_ne!(o.status.code(), Some(0));
-    std::fs::remove_dir_all(&d).unwrap();
 }
 
 #[test]

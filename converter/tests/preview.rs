@@ -3,13 +3,8 @@
 
 mod common;
 
-use common::golden_dir;
+use common::{golden_dir, rigmo};
 use std::path::Path;
-use std::process::Command;
-
-fn rigmo() -> Command {
-    Command::new(env!("CARGO_BIN_EXE_rigmo"))
-}
 
 /// Decodes the PNG and checks its size and that it is not blank: a fair share of pixels
 /// differ from the background and there are many distinct colours.
@@ -35,9 +30,7 @@ fn assert_real_picture(path: &Path, width: u32, height: u32) {
 
 #[test]
 fn preview_is_a_real_picture_of_the_right_size() {
-    let d = std::env::temp_dir().join(format!("rigmo-preview-{}", std::process::id()));
-    let _ = std::fs::remove_dir_all(&d);
-    std::fs::create_dir_all(&d).unwrap();
+    let d = common::tmp("preview", "picture");
     let o = rigmo()
         .args([
             "convert",
@@ -87,5 +80,4 @@ fn preview_is_a_real_picture_of_the_right_size() {
     assert_real_picture(&d.join("out/a/anim.png"), 1500, 500);
     let page = std::fs::read_to_string(d.join("out/index.html")).unwrap();
     assert!(page.contains("<img src=\"a/anim.png\"") && page.contains("E_RMS"), "{page}");
-    std::fs::remove_dir_all(&d).unwrap();
 }

@@ -175,8 +175,7 @@ fn usd_and_gltf_reproduce_the_same_rig() -> anyhow::Result<()> {
     let (lo, hi) = rigmo::metrics::bbox(&c.rest);
     let diag = (hi - lo).length();
 
-    let tmp = std::env::temp_dir().join(format!("rigmo-usd-test-{}", std::process::id()));
-    std::fs::create_dir_all(&tmp)?;
+    let tmp = common::tmp("usd", "fox");
     let scene = build(&mesh, &c.rest, &c.rig, &UsdOptions::default());
     for name in ["fox.usda", "fox.usdc", "fox.usdz"] {
         let path = tmp.join(name);
@@ -216,6 +215,5 @@ fn usd_and_gltf_reproduce_the_same_rig() -> anyhow::Result<()> {
         .collect();
     left.sort();
     assert_eq!(left, ["again", "fox.usda", "fox.usdc", "fox.usdz"]);
-    std::fs::remove_dir_all(&tmp)?;
     Ok(())
 }

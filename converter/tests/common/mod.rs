@@ -115,8 +115,8 @@ pub fn rigmo() -> std::process::Command {
     std::process::Command::new(env!("CARGO_BIN_EXE_rigmo"))
 }
 
-/// A temporary folder that is removed when the test passes and kept, for a look at what
-/// the test wrote, when it fails.
+/// A temporary folder that is removed when it goes out of scope, except while the test
+/// panics (a failed assertion or unwrap): then it is kept, for a look at what the test wrote.
 pub struct Scratch(PathBuf);
 
 impl std::ops::Deref for Scratch {
