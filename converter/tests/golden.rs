@@ -349,3 +349,102 @@ fn more_tries_keep_the_rig_of_the_best_seed() -> anyhow::Result<()> {
     assert!(refused.contains("tries"), "{refused}");
     Ok(())
 }
+
+/// The number literals of a JSON text that are not integers (those with a `.` or an
+/// exponent), outside strings.
+fn fraction_literals(text: &str) -> Vec<&str> {
+    let bytes = text.as_bytes();
+    let (mut out, mut i) = (Vec::new(), 0);
+    while i < bytes.len() {
+        match bytes[i] {
+            b'"' => {
+                i += 1;
+                while bytes[i] != b'"' {
+                    i += if bytes[i] == b'\\' { 2 } else { 1 };
+                }
+                i += 1;
+            }
+            b'-' | b'0'..=b'9' => {
+                let from = i;
+                while i < bytes.len() && b"0123456789.eE+-".contains(&bytes[i]) {
+                    i += 1;
+                }
+                let literal = &text[from..i];
+                if literal.contains(['.', 'e', 'E']) {
+                    out.push(literal);
+                }
+            }
+            _ => i += 1,
+        }
+    }
+    out
+}
+
+#[test]
+fn the_tracks_share_one_view_and_nodes_carry_float32_digits() -> anyhow::Result<()> {
+    let mesh = flag_md2()?;
+    let solver = rigmo::SolverConfig {
+        iterations: rigmo::Iterations::Fixed(20),
+        ..sixteen_bones()
+    };
+    let done = convert_with_solver(&mesh, solver)?;
+    for quantize in [false, true] {
+        let glb = write_glb(
+            &mesh,
+            &done.rest,
+            &done.rig,
+            &GltfOptions {
+                quantize,
+                ..Default::default()
+            },
+        );
+        let json_len = u32::from_le_bytes(glb[12..16].try_into()?) as usize;
+        let doc: serde_json::Value = serde_json::from_slice(&glb[20..20 + json_len])?;
+        // Every sampler's keys lie in one buffer view, at their own offsets.
+        let accessor = |i: &serde_json::Value| &doc["accessors"][i.as_u64().unwrap() as usize];
+        let samplers = doc["animations"][0]["samplers"].as_array().unwrap();
+        assert_eq!(samplers.len(), 2 * (done.rig.bone_count() + 1));
+        let views: std::collections::BTreeSet<u64> = samplers
+            .iter()
+            .map(|s| accessor(&s["output"])["bufferView"].as_u64().unwrap())
+            .collect();
+        assert_eq!(views.len(), 1, "{views:?}");
+        let offsets: std::collections::BTreeSet<u64> = samplers
+            .iter()
+            .map(|s| accessor(&s["output"])["byteOffset"].as_u64().unwrap_or(0))
+            .collect();
+        assert_eq!(offsets.len(), samplers.len());
+        assert!(offsets.iter().all(|o| o % 4 == 0), "{offsets:?}");
+        // The nodes' numbers (transforms, scale, Gaussians) are float32 values written with
+        // their own shortest digits (at most 9 significant ones; a float32 widened to
+        // float64 prints with up to 17), which read back as the same float32.
+        let text = std::str::from_utf8(&glb[20..20 + json_len])?;
+        let nodes = &text[text.find("\"nodes\":").unwrap()..text.find(",\"scene\":").unwrap()];
+        let literals = fraction_literals(nodes);
+        assert!(literals.len() > 10 * done.rig.bone_count(), "{}", literals.len());
+        for literal in literals {
+            let mantissa = literal.trim_start_matches('-').split(['e', 'E']).next().unwrap();
+            let digits = mantissa.replace('.', "");
+            let significant = digits.trim_start_matches('0').trim_end_matches('0').len();
+            assert!(significant <= 9, "{literal} has {significant} significant digits");
+        }
+        for (j, bone) in done.rig.bones.iter().enumerate() {
+            let center = &doc["nodes"][j + 2]["extras"]["rigmo"]["gaussian"]["center"];
+            let read: Vec<f32> = (0..3).map(|c| center[c].as_f64().unwrap() as f32).collect();
+            assert_eq!(read, [bone.center.x as f32, bone.center.y as f32, bone.center.z as f32], "bone {j}");
+        }
+        // And the file still plays back at the error convert measured.
+        let e = e_rms(&mesh.frames, mesh.vertices, &evaluate_glb(&glb)?);
+        let bound = if quantize {
+            rigmo_converter::writers::gltf::QUANTIZE_E_RMS_BOUND
+        } else {
+            1e-4 + 1e-3 * e
+        };
+        assert!(
+            (e - done.metrics.e_rms).abs() <= bound,
+            "quantize {quantize}: file {e} vs rig {}",
+            done.metrics.e_rms
+        );
+    }
+    Ok(())
+}

@@ -1,10 +1,14 @@
 //! Skinned glTF 2.0: one mesh (rest pose, normals, JOINTS_0/WEIGHTS_0), one skin (a root
 //! joint plus K bone joints, inverse bind matrices), one animation (translation + rotation
 //! per joint, keyed at t_i = i/fps). Gaussian bone parameters ride in the joints' `extras`
-//! (`extras.rigmo.gaussian`) so a later run can read the rig back.
+//! (`extras.rigmo.gaussian`: centre, scale, rotation) for other tools; nothing in rigmo
+//! reads them back.
 //!
 //! JSON is built with serde_json (sorted keys, shortest round-trip floats) so identical
-//! input gives identical bytes; the `gltf` crate reads the result back in the tests.
+//! input gives identical bytes; the `gltf` crate reads the result back in the tests. The
+//! numbers a reader takes as written (node transforms, the Gaussians) carry the shortest
+//! digits of their float32 value, and every track's keys share one buffer view: at 48
+//! bones that is about 9.6 KiB less JSON than float64 digits and a view per track.
 
 use crate::ir::AnimatedMesh;
 use glam::{DQuat, DVec3};
@@ -94,7 +98,25 @@ impl Builder {
         normalized: bool,
         min_max: Option<(Vec<f32>, Vec<f32>)>,
     ) -> usize {
+        self.accessor_at(view, 0, component, count, kind, normalized, min_max)
+    }
+
+    /// An accessor `offset` bytes into `view` (views shared by several accessors).
+    #[allow(clippy::too_many_arguments)]
+    fn accessor_at(
+        &mut self,
+        view: usize,
+        offset: usize,
+        component: u32,
+        count: usize,
+        kind: &str,
+        normalized: bool,
+        min_max: Option<(Vec<f32>, Vec<f32>)>,
+    ) -> usize {
         let mut a = json!({"bufferView": view, "componentType": component, "count": count, "type": kind});
+        if offset > 0 {
+            a["byteOffset"] = json!(offset);
+        }
         if normalized {
             a["normalized"] = json!(true);
         }
@@ -165,6 +187,19 @@ pub(crate) fn skin_slots(inf: &rigmo::Influences, scale: u32) -> ([u32; 4], [u32
         }
     }
     (joints, q)
+}
+
+/// A JSON number for `v` with the fewest digits that read back as the same float32
+/// (`3.7405384`, not the float64 `3.7405383586883545` that serde_json writes for an f32 it
+/// widened): Rust's `{:e}` picks the shortest such digits, and read as a float64 they print
+/// as the same digits again. For values read as written, not for accessor bounds: the
+/// validator checks those against the float32 data widened to float64.
+fn f32_number(v: f32) -> Value {
+    format!("{v:e}").parse::<f64>().map_or(Value::Null, |x| json!(x))
+}
+
+fn f32_array(values: &[f32]) -> Value {
+    Value::Array(values.iter().map(|&v| f32_number(v)).collect())
 }
 
 pub(crate) fn quat_f32(q: DQuat) -> [f32; 4] {
@@ -338,51 +373,82 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
     // Animation tracks: root node = T_root(t); bone node = T_k,local(t) · B_k.
     let times: Vec<f32> = (0..t_count).map(|t| (t as f64 / mesh.fps) as f32).collect();
     let time_acc = b.floats(&times, "SCALAR", None, true);
+    // Every track's keys go into one buffer view, each track an accessor at its offset into
+    // it: a view per track cost about 50 bytes of JSON each (5 KB of a 140 KB file at 48
+    // bones) and said nothing the accessors do not. Every track is 12·T or 8·T (quantised
+    // rotations) or 16·T bytes long, so each offset is a multiple of 4 as glTF requires.
+    let root_node = 1;
+    let quantize = opts.quantize;
+    let mut tracks: Vec<(usize, Vec<f32>, Vec<f32>)> = vec![(root_node, Vec::new(), Vec::new())];
+    {
+        let (tr, rot) = track(rig.root.iter().copied());
+        tracks[0].1 = tr;
+        tracks[0].2 = rot;
+    }
+    for j in 0..k {
+        let (tr, rot) = track(bone_joint_frames(rig, j).into_iter());
+        tracks.push((j + 2, tr, rot));
+    }
+    let rotation_bytes = |rot: &[f32]| -> Vec<u8> {
+        if quantize {
+            rot.iter()
+                .flat_map(|c| ((c * 32767.0).round().clamp(-32767.0, 32767.0) as i16).to_le_bytes())
+                .collect()
+        } else {
+            rot.iter().flat_map(|v| v.to_le_bytes()).collect()
+        }
+    };
+    let mut keys = Vec::new();
+    // (node, translation offset, rotation offset) into `keys`.
+    let mut offsets = Vec::with_capacity(tracks.len());
+    for (node, tr, rot) in &tracks {
+        let t_at = keys.len();
+        keys.extend(tr.iter().flat_map(|v| v.to_le_bytes()));
+        let r_at = keys.len();
+        keys.extend(rotation_bytes(rot));
+        offsets.push((*node, t_at, r_at));
+    }
+    let keys_view = b.view(&keys, None);
     let mut samplers = Vec::new();
     let mut channels = Vec::new();
-    let quantize = opts.quantize;
-    let mut add_track = |b: &mut Builder, node: usize, frames: Vec<Rigid>| -> (Vec<f32>, Vec<f32>) {
-        let (tr, rot) = track(frames.into_iter());
-        let ta = b.floats(&tr, "VEC3", None, false);
+    for &(node, t_at, r_at) in &offsets {
+        let ta = b.accessor_at(keys_view, t_at, FLOAT, t_count, "VEC3", false, None);
         let ra = if quantize {
-            let bytes: Vec<u8> = rot
-                .iter()
-                .flat_map(|c| ((c * 32767.0).round().clamp(-32767.0, 32767.0) as i16).to_le_bytes())
-                .collect();
-            let v = b.view(&bytes, None);
-            b.accessor(v, SHORT, rot.len() / 4, "VEC4", true, None)
+            b.accessor_at(keys_view, r_at, SHORT, t_count, "VEC4", true, None)
         } else {
-            b.floats(&rot, "VEC4", None, false)
+            b.accessor_at(keys_view, r_at, FLOAT, t_count, "VEC4", false, None)
         };
         for (acc, path) in [(ta, "translation"), (ra, "rotation")] {
             samplers.push(json!({"input": time_acc, "output": acc, "interpolation": "LINEAR"}));
             channels.push(json!({"sampler": samplers.len() - 1, "target": {"node": node, "path": path}}));
         }
-        (tr[..3].to_vec(), rot[..4].to_vec())
-    };
-    let root_node = 1;
-    let (root_t, root_r) = add_track(&mut b, root_node, rig.root.clone());
+    }
+    // A node's own translation and rotation are its first key.
+    let first_key = |j: usize| (f32_array(&tracks[j].1[..3]), f32_array(&tracks[j].2[..4]));
+    let (root_t, root_r) = first_key(0);
     let mut nodes = vec![
         json!({"name": mesh.source.name.clone().unwrap_or_else(|| "mesh".into()), "mesh": 0, "skin": 0}),
         json!({"name": "rigmo_root", "translation": root_t, "rotation": root_r, "children": (0..k).map(|j| j + 2).collect::<Vec<_>>(),
                "extras": {"rigmo": {"role": "root", "bones": k}}}),
     ];
     for (j, bone) in rig.bones.iter().enumerate() {
-        let (tr, rot) = add_track(&mut b, j + 2, bone_joint_frames(rig, j));
+        let (tr, rot) = first_key(j + 1);
         let r = bone.rotation.normalize();
+        // The Gaussians are a description for other tools, not part of the skinning: at
+        // float32 precision, like every number the skinning uses.
         nodes.push(json!({
             "name": format!("bone_{j:03}"),
             "translation": tr,
             "rotation": rot,
             "extras": {"rigmo": {"gaussian": {
-                "center": [bone.center.x, bone.center.y, bone.center.z],
-                "scale": [bone.scale.x, bone.scale.y, bone.scale.z],
-                "rotation": [r.x, r.y, r.z, r.w],
+                "center": f32_array(&vec_f32(bone.center)),
+                "scale": f32_array(&vec_f32(bone.scale)),
+                "rotation": f32_array(&[r.x as f32, r.y as f32, r.z as f32, r.w as f32]),
             }}},
         }));
         if let Some((_, size)) = dequant {
             let s = size as f32;
-            nodes[j + 2]["scale"] = json!([s, s, s]);
+            nodes[j + 2]["scale"] = f32_array(&[s, s, s]);
         }
     }
 
