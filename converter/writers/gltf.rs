@@ -379,16 +379,11 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
     // rotations) or 16·T bytes long, so each offset is a multiple of 4 as glTF requires.
     let root_node = 1;
     let quantize = opts.quantize;
-    let mut tracks: Vec<(usize, Vec<f32>, Vec<f32>)> = vec![(root_node, Vec::new(), Vec::new())];
-    {
-        let (tr, rot) = track(rig.root.iter().copied());
-        tracks[0].1 = tr;
-        tracks[0].2 = rot;
-    }
-    for j in 0..k {
-        let (tr, rot) = track(bone_joint_frames(rig, j).into_iter());
-        tracks.push((j + 2, tr, rot));
-    }
+    // (node, translation keys, rotation keys): the root, then bone j at node j + 2.
+    let tracks: Vec<(usize, Vec<f32>, Vec<f32>)> = std::iter::once((root_node, track(rig.root.iter().copied())))
+        .chain((0..k).map(|j| (j + 2, track(bone_joint_frames(rig, j).into_iter()))))
+        .map(|(node, (tr, rot))| (node, tr, rot))
+        .collect();
     let rotation_bytes = |rot: &[f32]| -> Vec<u8> {
         if quantize {
             rot.iter()
