@@ -399,7 +399,8 @@ fn the_tracks_share_one_view_and_nodes_carry_float32_digits() -> anyhow::Result<
             },
         );
         let json_len = u32::from_le_bytes(glb[12..16].try_into()?) as usize;
-        let doc: serde_json::Value = serde_json::from_slice(&glb[20..20 + json_len])?;
+        let text = std::str::from_utf8(&glb[20..20 + json_len])?;
+        let doc: serde_json::Value = serde_json::from_str(text)?;
         // Every sampler's keys lie in one buffer view, at their own offsets.
         let accessor = |i: &serde_json::Value| &doc["accessors"][i.as_u64().unwrap() as usize];
         let samplers = doc["animations"][0]["samplers"].as_array().unwrap();
@@ -418,7 +419,6 @@ fn the_tracks_share_one_view_and_nodes_carry_float32_digits() -> anyhow::Result<
         // The nodes' numbers (transforms, scale, Gaussians) are float32 values written with
         // their own shortest digits (at most 9 significant ones; a float32 widened to
         // float64 prints with up to 17), which read back as the same float32.
-        let text = std::str::from_utf8(&glb[20..20 + json_len])?;
         let nodes = &text[text.find("\"nodes\":").unwrap()..text.find(",\"scene\":").unwrap()];
         let literals = fraction_literals(nodes);
         assert!(literals.len() > 10 * done.rig.bone_count(), "{}", literals.len());

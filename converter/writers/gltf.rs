@@ -428,7 +428,6 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
     ];
     for (j, bone) in rig.bones.iter().enumerate() {
         let (tr, rot) = first_key(j + 1);
-        let r = bone.rotation.normalize();
         // The Gaussians are a description for other tools, not part of the skinning: at
         // float32 precision, like every number the skinning uses.
         nodes.push(json!({
@@ -438,7 +437,7 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
             "extras": {"rigmo": {"gaussian": {
                 "center": f32_array(&vec_f32(bone.center)),
                 "scale": f32_array(&vec_f32(bone.scale)),
-                "rotation": f32_array(&[r.x as f32, r.y as f32, r.z as f32, r.w as f32]),
+                "rotation": f32_array(&quat_f32(bone.rotation)),
             }}},
         }));
         if let Some((_, size)) = dequant {
