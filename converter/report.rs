@@ -96,6 +96,7 @@ pub fn asset_report(
             },
             "set_aside": {"starts": c.solve.set_aside_starts, "iterations": c.solve.set_aside_iterations},
             "rest": {"iterations": c.solve.rest_iterations, "limit": c.solve.rest_limit, "e_rms": c.solve.rest_e_rms, "moved": c.solve.rest_moved},
+            "scale": {"iterations": c.solve.scale_iterations, "limit": c.solve.scale_limit, "e_rms": c.solve.scale_e_rms, "scaled_bones": c.solve.scaled_bones},
             "e_rms_history": c.solve.e_rms_history,
         },
         "metrics": c.metrics,

@@ -210,6 +210,9 @@ pub struct SettingsArgs {
     /// Each bind-pose round first carries the tracks up to this many times their last round's step further, as --extrapolation does for the alternation; a round that ends worse is undone. Lower error, but the bind pose moves further from the first frame: against 0 on 10 shared sequences, E_RMS 0.95× in geometric mean for 1.05× the time, with the bind positions moved up to 1.5% of the diagonal instead of 0.25% (README). 0 keeps the rounds plain. [default: 0]
     #[arg(long, value_name = "FACTOR")]
     pub rest_extrapolation: Option<f64>,
+    /// After the bind-pose rounds, rounds in which each bone's motion per frame may also carry a uniform scale about its vertices (fitted with the rotation and translation; a float16 value, what USD's joint scales hold, and kept within 0.5..2), with a weight step in every second round, until a round gains less than the bind-pose rounds' level --patience times. A bulge, a squash or a swelling morph that rigid bones can only blend gets a scale; bones that need none keep exactly 1 and get no scale track in the file. 0 keeps every bone rigid (SE(3) tracks only, v0.20.0's rigs); auto allows as many rounds as the bind-pose rounds. [default: auto]
+    #[arg(long, value_name = "N|auto")]
+    pub scale_iterations: Option<rigmo::Iterations>,
     /// Whole solves with seeds --seed, --seed + 1, ..., up to 64; the rig that ends at the lowest error is kept and the report's solver.seed names its seed. Each try costs a whole solve: over the 10 non-exact shared sequences, 4 tries lowered E_RMS to 0.93× of one in geometric mean for 4× the time. [default: 1]
     #[arg(long)]
     pub tries: Option<usize>,
@@ -268,6 +271,7 @@ impl SettingsArgs {
         take!(extrapolation, s.solver.extrapolation);
         take!(rest_iterations, s.solver.rest_iterations);
         take!(rest_extrapolation, s.solver.rest_extrapolation);
+        take!(scale_iterations, s.solver.scale_iterations);
         take!(tries, s.solver.tries);
         take!(formats, s.formats);
         if let Some(w) = self.weights {
@@ -1033,6 +1037,11 @@ fn run_convert(args: ConvertArgs) -> Result<i32, ConvertError> {
             bar.set_length(of as u64);
             bar.set_position(round as u64);
             bar.set_message(format!("{try_label}bind pose, E_RMS {e_rms:.4}"));
+        }
+        Progress::Scale { round, of, e_rms } => {
+            bar.set_length(of as u64);
+            bar.set_position(round as u64);
+            bar.set_message(format!("{try_label}bone scales, E_RMS {e_rms:.4}"));
         }
     };
     let result = convert_asset(

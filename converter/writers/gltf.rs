@@ -384,6 +384,20 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
         .chain((0..k).map(|j| (j + 2, track(bone_joint_frames(rig, j).into_iter()))))
         .map(|(node, (tr, rot))| (node, tr, rot))
         .collect();
+    // A bone node's scale: its uniform scale at each frame (only bones that have one other
+    // than 1 get a track), times the quantised positions' size where the node carries it.
+    let node_scale = dequant.map_or(1.0, |(_, size)| size as f32);
+    let scale_keys = |j: usize| -> Vec<f32> {
+        (0..t_count)
+            .flat_map(|t| {
+                let s = rig.bone_scale(t, j) as f32 * node_scale;
+                [s, s, s]
+            })
+            .collect()
+    };
+    let scale_tracks: Vec<Option<Vec<f32>>> = std::iter::once(None)
+        .chain((0..k).map(|j| rig.is_scaled(j).then(|| scale_keys(j))))
+        .collect();
     let rotation_bytes = |rot: &[f32]| -> Vec<u8> {
         if quantize {
             rot.iter()
@@ -394,26 +408,32 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
         }
     };
     let mut keys = Vec::new();
-    // (node, translation offset, rotation offset) into `keys`.
+    // (node, translation offset, rotation offset, scale offset) into `keys`.
     let mut offsets = Vec::with_capacity(tracks.len());
-    for (node, tr, rot) in &tracks {
+    for ((node, tr, rot), scales) in tracks.iter().zip(&scale_tracks) {
         let t_at = keys.len();
         keys.extend(tr.iter().flat_map(|v| v.to_le_bytes()));
         let r_at = keys.len();
         keys.extend(rotation_bytes(rot));
-        offsets.push((*node, t_at, r_at));
+        let s_at = scales.as_ref().map(|scales| {
+            let at = keys.len();
+            keys.extend(scales.iter().flat_map(|v| v.to_le_bytes()));
+            at
+        });
+        offsets.push((*node, t_at, r_at, s_at));
     }
     let keys_view = b.view(&keys, None);
     let mut samplers = Vec::new();
     let mut channels = Vec::new();
-    for &(node, t_at, r_at) in &offsets {
+    for &(node, t_at, r_at, s_at) in &offsets {
         let ta = b.accessor_at(keys_view, t_at, FLOAT, t_count, "VEC3", false, None);
         let ra = if quantize {
             b.accessor_at(keys_view, r_at, SHORT, t_count, "VEC4", true, None)
         } else {
             b.accessor_at(keys_view, r_at, FLOAT, t_count, "VEC4", false, None)
         };
-        for (acc, path) in [(ta, "translation"), (ra, "rotation")] {
+        let sa = s_at.map(|at| b.accessor_at(keys_view, at, FLOAT, t_count, "VEC3", false, None));
+        for (acc, path) in [(ta, "translation"), (ra, "rotation")].into_iter().chain(sa.map(|sa| (sa, "scale"))) {
             samplers.push(json!({"input": time_acc, "output": acc, "interpolation": "LINEAR"}));
             channels.push(json!({"sampler": samplers.len() - 1, "target": {"node": node, "path": path}}));
         }
@@ -440,9 +460,11 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
                 "rotation": f32_array(&quat_f32(bone.rotation)),
             }}},
         }));
-        if let Some((_, size)) = dequant {
-            let s = size as f32;
-            nodes[j + 2]["scale"] = f32_array(&[s, s, s]);
+        // A node's own scale is its first key too (the quantised positions' size alone for a
+        // rigid bone of a quantised file).
+        let first_scale = scale_tracks[j + 1].as_ref().map_or(node_scale, |keys| keys[0]);
+        if first_scale != 1.0 {
+            nodes[j + 2]["scale"] = f32_array(&[first_scale; 3]);
         }
     }
 

@@ -8,7 +8,9 @@
 //!   identity for the root and a translation to the Gaussian centre for each bone; rest
 //!   transforms are the same, joint-local.
 //! - `/<Name>/Skeleton/Animation`: `SkelAnimation` with one translation and rotation
-//!   sample per joint per frame (root = T_root(t), bone = T_k,local(t) · B_k) and unit scales.
+//!   sample per joint per frame (root = T_root(t), bone = T_k,local(t) · B_k), and a scale
+//!   sample per joint per frame where some bone has a uniform scale (float16 values, which
+//!   half3 holds exactly), else unit scales authored once.
 //! - `/<Name>/Mesh`: the rest mesh (triangles, vertex normals, extent) with
 //!   `SkelBindingAPI`: jointIndices/jointWeights primvars (vertex interpolation,
 //!   elementSize 4, the glTF file's quantised weights) and an identity geomBindTransform.
@@ -61,6 +63,10 @@ pub struct UsdScene {
     pub translations: Vec<f32>,
     /// [T, J, 4] joint-local rotations (x, y, z, w).
     pub rotations: Vec<f32>,
+    /// [T, J, 3] joint-local scales, float16 values (USD stores half3), where some bone
+    /// has a scale other than 1 ([`rigmo::Rig::is_scaled`]); `None`: unit scales, authored
+    /// once rather than per frame.
+    pub scales: Option<Vec<f32>>,
     /// [N, 3]
     pub points: Vec<f32>,
     /// [N, 3]
@@ -122,6 +128,13 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &UsdOptions) 
         }
     }
 
+    let scales = (rig.scaled_bones() > 0).then(|| {
+        (0..t_count)
+            .flat_map(|t| std::iter::once(1.0).chain((0..k).map(move |j| rig.bone_scale(t, j) as f32)))
+            .flat_map(|s| [s, s, s])
+            .collect()
+    });
+
     let scale = opts.weights.scale();
     let mut joint_indices = Vec::with_capacity(rest.len() * 4);
     let mut joint_weights = Vec::with_capacity(rest.len() * 4);
@@ -138,6 +151,7 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &UsdOptions) 
         rest: rest_local,
         translations,
         rotations,
+        scales,
         points: rest.iter().flat_map(|p| vec_f32(*p)).collect(),
         normals: vertex_normals(rest, &mesh.triangles).into_iter().flatten().collect(),
         indices: mesh.triangles.iter().flatten().map(|&i| i as i32).collect(),
@@ -335,6 +349,9 @@ mod bridge {
                 d.set_item("rest", &s.rest)?;
                 d.set_item("translations", f32_bytes(py, &s.translations))?;
                 d.set_item("rotations", f32_bytes(py, &s.rotations))?;
+                if let Some(scales) = &s.scales {
+                    d.set_item("scales", f32_bytes(py, scales))?;
+                }
                 d.set_item("points", f32_bytes(py, &s.points))?;
                 d.set_item("normals", f32_bytes(py, &s.normals))?;
                 d.set_item("indices", i32_bytes(py, &s.indices))?;

@@ -57,7 +57,10 @@ def author(path, scene):
     anim = UsdSkel.Animation.Define(stage, skel.GetPath().AppendChild("Animation"))
     anim.CreateJointsAttr(joints)
     joint_count = len(scene["joints"])
-    anim.CreateScalesAttr(Vt.Vec3hArray([Gf.Vec3h(1.0, 1.0, 1.0)] * joint_count))
+    scales = anim.CreateScalesAttr()
+    if "scales" not in scene:
+        scales.Set(Vt.Vec3hArray([Gf.Vec3h(1.0, 1.0, 1.0)] * joint_count))
+    s_all = _floats(scene["scales"]) if "scales" in scene else None
     translations = anim.CreateTranslationsAttr()
     rotations = anim.CreateRotationsAttr()
     t_all = _floats(scene["translations"])
@@ -74,6 +77,12 @@ def author(path, scene):
                            for j in range(base, base + joint_count)]),
             Usd.TimeCode(t),
         )
+        if s_all is not None:
+            # Every value is a float16 already, so half3 holds it exactly.
+            scales.Set(
+                Vt.Vec3hArray([Gf.Vec3h(*s_all[3 * j:3 * j + 3]) for j in range(base, base + joint_count)]),
+                Usd.TimeCode(t),
+            )
     UsdSkel.BindingAPI.Apply(skel.GetPrim()).CreateAnimationSourceRel().SetTargets([anim.GetPath()])
 
     mesh = UsdGeom.Mesh.Define(stage, root_path.AppendChild(scene["mesh_name"]))

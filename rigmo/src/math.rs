@@ -7,7 +7,10 @@
 use glam::{DMat3, DQuat, DVec3};
 
 /// A rigid motion `x ↦ R x + t` (rotation matrix kept beside its quaternion-free form
-/// because the hot loops only multiply).
+/// because the hot loops only multiply). After the solver's scale rounds
+/// ([`crate::solver::scale`]) a bone's motion may also carry a uniform scale, `rot` = s·R:
+/// `apply` and `compose` take it as it is, and [`Rigid::quat`], [`Rigid::uniform_scale`]
+/// and [`Rigid::inverse`] separate it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Rigid {
     pub rot: DMat3,
@@ -58,17 +61,41 @@ impl Rigid {
     }
 
     pub fn inverse(&self) -> Rigid {
-        let rt = self.rot.transpose();
+        let s = self.scale_if_any();
+        let rt = self.rot.transpose() * (1.0 / (s * s));
         Rigid {
             rot: rt,
             trans: -(rt * self.trans),
         }
     }
 
-    /// Unit quaternion of the rotation part (re-orthonormalised through Horn's eigen step
-    /// so a slightly drifted matrix still gives a clean quaternion).
+    /// The uniform scale s of `rot` = s·R (the cube root of its determinant; 1 to rounding
+    /// for a rotation).
+    pub fn uniform_scale(&self) -> f64 {
+        self.rot.determinant().cbrt()
+    }
+
+    /// [`Rigid::uniform_scale`] where it differs from 1 by more than rounding, else exactly
+    /// 1, so a rigid motion's rotation and inverse keep their bits.
+    fn scale_if_any(&self) -> f64 {
+        let s = self.uniform_scale();
+        if (s - 1.0).abs() > SCALE_ROUNDING {
+            s
+        } else {
+            1.0
+        }
+    }
+
+    /// Unit quaternion of the rotation part, any uniform scale divided out
+    /// (re-orthonormalised through Horn's eigen step so a slightly drifted matrix still
+    /// gives a clean quaternion).
     pub fn quat(&self) -> DQuat {
-        DQuat::from_mat3(&self.rot).normalize()
+        let s = self.scale_if_any();
+        if s == 1.0 {
+            DQuat::from_mat3(&self.rot).normalize()
+        } else {
+            DQuat::from_mat3(&(self.rot * (1.0 / s))).normalize()
+        }
     }
 
     /// Column-major 4×4 matrix, as glTF stores matrices.
@@ -80,6 +107,28 @@ impl Rigid {
             t.y, t.z, 1.0,
         ]
     }
+}
+
+/// How far from 1 a rotation matrix's determinant-derived scale may drift by rounding
+/// alone; a scale track's smallest step (float16 at 1, 2⁻¹¹) is far above it.
+const SCALE_ROUNDING: f64 = 1e-9;
+
+/// `x` rounded to the nearest float16 value (ties to even), for `x` in float16's normal
+/// range (6.1e-5..65504; the scales this rounds are within 0.5..=2): UsdSkel stores joint
+/// scales as half3, so a scale the solver keeps at a float16 value reaches USD exactly,
+/// and glTF's float32 holds it exactly too.
+pub fn round_to_f16(x: f64) -> f64 {
+    if !x.is_finite() || x == 0.0 {
+        return x;
+    }
+    // float16 keeps 11 significant bits: the spacing at x is 2^(exponent − 10).
+    let exponent = x.abs().log2().floor();
+    let step = (exponent - 10.0).exp2();
+    let q = x / step;
+    let r = q.round();
+    // Ties to even, as IEEE rounding does.
+    let r = if (q - q.trunc()).abs() == 0.5 && r % 2.0 != 0.0 { r - q.signum() } else { r };
+    r * step
 }
 
 /// `now` carried `alpha` times further along the step from `last`: the rotation step
@@ -241,6 +290,31 @@ impl ProcrustesSums {
             rot,
             trans: ybar - rot * pbar,
         })
+    }
+
+    /// The uniform scale s that, with rotation `rot`, best fits the pairs: s·R p + t ≈ y
+    /// (Umeyama 1991: the best R does not depend on s, and s = Σ a (y − ȳ)·R(p − p̄) /
+    /// Σ a |p − p̄|²). `None` where the points have no spread to scale.
+    pub fn fit_scale(&self, rot: &DMat3) -> Option<f64> {
+        if !(self.weight > 1e-300) {
+            return None;
+        }
+        let pbar = self.sum_p / self.weight;
+        let ybar = self.sum_y / self.weight;
+        let spread = self.sum_pp - self.weight * pbar.length_squared();
+        if !(spread > 1e-12 * self.sum_pp.max(1e-300)) {
+            return None;
+        }
+        let (pb, yb) = ([pbar.x, pbar.y, pbar.z], [ybar.x, ybar.y, ybar.z]);
+        // tr(R M) with M = Σ a (p − p̄)(y − ȳ)ᵀ: Σ_rc R[c][r] M[r][c].
+        let mut along = 0.0;
+        for r in 0..3 {
+            for c in 0..3 {
+                along += rot.col(r)[c] * (self.sum_pyt[r][c] - self.weight * pb[r] * yb[c]);
+            }
+        }
+        let s = along / spread;
+        s.is_finite().then_some(s)
     }
 }
 
@@ -567,5 +641,61 @@ mod tests {
         let id = a.compose(&a.inverse());
         assert!(id.rot.abs_diff_eq(DMat3::IDENTITY, 1e-12));
         assert!(id.trans.length() < 1e-12);
+    }
+
+    #[test]
+    fn float16_rounding_keeps_eleven_significant_bits() {
+        assert_eq!(round_to_f16(1.0), 1.0);
+        assert_eq!(round_to_f16(0.5), 0.5);
+        assert_eq!(round_to_f16(1.0 + 1e-9), 1.0);
+        // Spacing 2⁻¹⁰ on [1, 2) and 2⁻¹¹ on [0.5, 1); halfway goes to the even neighbour.
+        assert_eq!(round_to_f16(1.0 + 0.4 * 2f64.powi(-10)), 1.0);
+        assert_eq!(round_to_f16(1.0 + 0.6 * 2f64.powi(-10)), 1.0 + 2f64.powi(-10));
+        assert_eq!(round_to_f16(1.0 + 0.5 * 2f64.powi(-10)), 1.0);
+        assert_eq!(round_to_f16(1.0 + 1.5 * 2f64.powi(-10)), 1.0 + 2.0 * 2f64.powi(-10));
+        assert_eq!(round_to_f16(1.0 - 0.6 * 2f64.powi(-11)), 1.0 - 2f64.powi(-11));
+        assert_eq!(round_to_f16(-1.3), -round_to_f16(1.3));
+        // Every result is a float16 value: 11 significant bits survive a float32 trip.
+        for i in 0..1000 {
+            let x = 0.5 + 1.5 * i as f64 / 999.0 + 1e-7;
+            let r = round_to_f16(x);
+            assert!((r - x).abs() <= 2f64.powi(-11) * x.abs(), "{x} → {r}");
+            let bits = (r as f32).to_bits();
+            assert_eq!(bits & 0x1fff, 0, "{x} → {r} has more than 11 significant bits");
+        }
+    }
+
+    #[test]
+    fn a_scaled_motion_separates_into_scale_rotation_and_inverse() {
+        let q = DQuat::from_axis_angle(DVec3::new(1.0, 2.0, -0.5).normalize(), 0.7);
+        let r = Rigid::from_quat_trans(q, DVec3::new(0.3, -1.0, 2.0));
+        let s = Rigid::new(r.rot * 1.25, r.trans);
+        assert!((s.uniform_scale() - 1.25).abs() < 1e-12);
+        assert!((r.uniform_scale() - 1.0).abs() < 1e-12);
+        assert!(s.quat().abs_diff_eq(r.quat(), 1e-12));
+        let id = s.compose(&s.inverse());
+        assert!(id.rot.abs_diff_eq(DMat3::IDENTITY, 1e-12));
+        assert!(id.trans.length() < 1e-12);
+        // A rotation's inverse is still its transpose, bit for bit.
+        assert_eq!(r.inverse().rot, r.rot.transpose());
+    }
+
+    #[test]
+    fn the_scale_fit_recovers_a_similarity() {
+        let q = DQuat::from_axis_angle(DVec3::new(0.2, -1.0, 0.4).normalize(), 1.1);
+        let truth = Rigid::new(DMat3::from_quat(q) * 0.8, DVec3::new(1.0, 2.0, 3.0));
+        let mut sums = ProcrustesSums::default();
+        for i in 0..20 {
+            let p = DVec3::new((i as f64 * 0.7).sin(), (i as f64 * 1.3).cos(), i as f64 * 0.1);
+            sums.add(1.0 + 0.1 * i as f64, p, truth.apply(p));
+        }
+        let rigid = sums.solve(&DMat3::IDENTITY).unwrap();
+        assert!(rigid.quat().abs_diff_eq(q, 1e-9) || rigid.quat().abs_diff_eq(-q, 1e-9));
+        assert!((sums.fit_scale(&rigid.rot).unwrap() - 0.8).abs() < 1e-9);
+        // Points with no spread have no scale.
+        let mut one = ProcrustesSums::default();
+        one.add(1.0, DVec3::ONE, DVec3::ZERO);
+        one.add(2.0, DVec3::ONE, DVec3::X);
+        assert_eq!(one.fit_scale(&DMat3::IDENTITY), None);
     }
 }

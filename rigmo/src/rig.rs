@@ -1,5 +1,6 @@
 //! The rig a solve produces and writers consume: Gaussian bones, sparse influences, a root
-//! SE(3) track and per-bone SE(3) tracks. Index letters: i = vertex, k = bone, t = frame.
+//! SE(3) track and per-bone SE(3) tracks, each bone's optionally with a float16 uniform
+//! scale ([`crate::solver::scale`]). Index letters: i = vertex, k = bone, t = frame.
 
 use crate::gaussian::GaussianBone;
 use crate::math::Rigid;
@@ -15,7 +16,8 @@ pub struct Rig {
     /// [T] root motion T_root(t).
     pub root: Vec<Rigid>,
     /// [T, K] local motion T_k,local(t), so the bone's full motion is T_root · T_k,local,
-    /// mapping rest-pose points to frame t.
+    /// mapping rest-pose points to frame t. Its `rot` is a rotation times the bone's
+    /// uniform scale at t ([`Rig::bone_scale`]; 1 unless the scale rounds gave it one).
     pub local: Vec<Rigid>,
     /// [N] bind positions the weights and tracks were fitted to, where the solver moved
     /// them off the sequence's first frame ([`crate::solver::rest`]); `None`: the first
@@ -30,6 +32,23 @@ impl Rig {
 
     pub fn frame_count(&self) -> usize {
         self.root.len()
+    }
+
+    /// The uniform scale of bone `j` at frame `t` ([`crate::solver::scale`]), rounded to
+    /// float16 as the solver keeps it: exactly 1 for a rigid motion.
+    pub fn bone_scale(&self, t: usize, j: usize) -> f64 {
+        crate::math::round_to_f16(self.local[t * self.bones.len() + j].uniform_scale())
+    }
+
+    /// Whether bone `j`'s track has a scale other than 1 in some frame (the writers give
+    /// only those bones a scale track).
+    pub fn is_scaled(&self, j: usize) -> bool {
+        (0..self.frame_count()).any(|t| self.bone_scale(t, j) != 1.0)
+    }
+
+    /// How many bones [`Rig::is_scaled`].
+    pub fn scaled_bones(&self) -> usize {
+        (0..self.bones.len()).filter(|&j| self.is_scaled(j)).count()
     }
 
     /// T_k(t) = T_root(t) · T_k,local(t), [K] for one frame.

@@ -10,6 +10,7 @@ pub mod coarse;
 pub mod init;
 pub mod qp;
 pub mod rest;
+pub mod scale;
 pub mod transforms;
 pub mod weights;
 
@@ -74,6 +75,12 @@ pub struct SolverConfig {
     /// Largest factor by which each bind-pose round first carries the tracks along their
     /// last round's step ([`rest::refine`]); 0, the default, keeps the rounds plain.
     pub rest_extrapolation: f64,
+    /// Most scale rounds after the bind-pose rounds ([`scale::refine`]: each bone's motion
+    /// fitted as a similarity, rotation, translation and a float16 uniform scale, with a
+    /// weight step in one round of every [`rest::ROUNDS_PER_WEIGHT_STEP`]); `Auto` allows
+    /// as many as the bind-pose rounds ([`SolverConfig::scale_limit`]), and `Fixed(0)`
+    /// keeps every bone rigid (SE(3) tracks only, v0.20.0's rigs).
+    pub scale_iterations: Iterations,
     /// Whole solves with seeds `seed`, `seed + 1`, ... ([`best_of_tries`]); the rig that
     /// ends at the lowest error is kept. Rigs of different seeds differ by chance, so more
     /// tries buy a lower error for proportionally more time. The single-solve functions
@@ -103,6 +110,7 @@ impl Default for SolverConfig {
             extrapolation: DEFAULT_EXTRAPOLATION,
             rest_iterations: Iterations::Auto,
             rest_extrapolation: 0.0,
+            scale_iterations: Iterations::Auto,
             tries: 1,
         }
     }
@@ -121,6 +129,17 @@ impl SolverConfig {
     /// own bound on large meshes (session 28).
     pub fn rest_limit(&self, iteration_limit: usize) -> usize {
         match self.rest_iterations {
+            Iterations::Fixed(n) => n,
+            Iterations::Auto => iteration_limit.saturating_mul(rest::ROUNDS_PER_WEIGHT_STEP),
+        }
+    }
+
+    /// The most scale rounds for a sequence whose full-mesh alternation was bound to
+    /// `iteration_limit` iterations: `Auto` gives what `Auto` gives the bind-pose rounds
+    /// ([`SolverConfig::rest_limit`]); the rounds stop at the same stall level, mostly
+    /// long before it.
+    pub fn scale_limit(&self, iteration_limit: usize) -> usize {
+        match self.scale_iterations {
             Iterations::Fixed(n) => n,
             Iterations::Auto => iteration_limit.saturating_mul(rest::ROUNDS_PER_WEIGHT_STEP),
         }
@@ -429,6 +448,14 @@ pub struct SolveReport {
     pub rest_limit: usize,
     pub rest_e_rms: f64,
     pub rest_moved: f64,
+    /// Rounds of the scale refinement after the bind-pose rounds ([`scale::refine`]), the
+    /// bound they were held to ([`SolverConfig::scale_limit`]), the E_RMS they ended at
+    /// (the solve's last; `rest_e_rms` when none ran), and how many bones' tracks carry a
+    /// scale other than 1 in some frame.
+    pub scale_iterations: usize,
+    pub scale_limit: usize,
+    pub scale_e_rms: f64,
+    pub scaled_bones: usize,
     /// The seed of the solve whose rig was kept (`SolverConfig::seed`, or a later one of
     /// its `tries`).
     pub seed: u64,
@@ -451,6 +478,13 @@ pub enum Progress {
     /// A bind-pose round after the alternation ([`rest::refine`]), counting from 1 to at
     /// most `of`.
     BindPose {
+        round: usize,
+        of: usize,
+        e_rms: f64,
+    },
+    /// A scale round after the bind-pose rounds ([`scale::refine`]), counting from 1 to at
+    /// most `of`.
+    Scale {
         round: usize,
         of: usize,
         e_rms: f64,
@@ -546,7 +580,7 @@ pub fn sample_frames(frames: usize, count: usize) -> Vec<usize> {
 
 /// Runs `solve_once` (any of the solve functions, for one start) `cfg.tries` times with
 /// seeds `cfg.seed`, `cfg.seed + 1`, ..., and keeps the rig whose solve ended at the
-/// lowest error (`SolveReport::rest_e_rms`; the earlier of equal ones). A try that fails
+/// lowest error (`SolveReport::scale_e_rms`, its last stage's; the earlier of equal ones). A try that fails
 /// ends the whole run with its error; `tries` = 0 is refused by the first solve. With more
 /// than one try, each starts with [`Progress::Try`], so that a progress display can say
 /// which solve its counts belong to; `solve_once` reports to the `progress` it is given.
@@ -570,7 +604,7 @@ pub fn best_of_tries(
             });
         }
         let (rig, report) = solve_once(&one, progress)?;
-        if best.as_ref().is_none_or(|(_, kept)| report.rest_e_rms < kept.rest_e_rms) {
+        if best.as_ref().is_none_or(|(_, kept)| report.scale_e_rms < kept.scale_e_rms) {
             best = Some((rig, report));
         }
     }
@@ -894,6 +928,29 @@ fn finish(
         .map(|(a, b)| (*a - *b).length())
         .fold(0.0, f64::max);
     report.rest_moved = if diag > 0.0 { moved / diag } else { 0.0 };
+    let scale_rounds = if report.iteration_limit == 0 {
+        0
+    } else {
+        cfg.scale_limit(report.iteration_limit)
+    };
+    report.scale_limit = scale_rounds;
+    let bind = Sequence {
+        rest: &refined.rest,
+        ..*seq
+    };
+    let scaled = scale::refine(
+        &bind,
+        cfg,
+        &mut state.influences,
+        &mut state.world,
+        state.k,
+        refined.err,
+        scale_rounds,
+        diag,
+        progress,
+    );
+    report.scale_iterations = scaled.rounds;
+    report.scale_e_rms = crate::metrics::e_rms_from_sum(scaled.err, seq.vertices, seq.frame_count, diag);
     let (influences, world, kept) = prune(state.influences, state.world, state.k, seq.frame_count);
     let kept = kept.len();
     report.bones_used = kept;
@@ -901,6 +958,7 @@ fn finish(
     let bones = fit_gaussians(&refined.rest, &influences, kept, diag);
     let root = root_track(seq);
     let mut rig = Rig::from_world_tracks(bones, influences, root, &world);
+    report.scaled_bones = rig.scaled_bones();
     if refined.rounds > 0 {
         rig.rest = Some(refined.rest);
     }
@@ -912,7 +970,8 @@ fn finish(
 /// `sweeps` transform steps, so the error rigmo reports is the error of the file.
 /// Without the refit, bones that cancel each other through tiny weights (for example
 /// ±10⁴-diagonal motions of a bone weighted 1e-7) stop cancelling once a weight rounds to
-/// zero. Each sweep lowers the error for the rounded weights; the Gaussians are kept. A
+/// zero. Each sweep lowers the error for the rounded weights (a rig with scale tracks keeps
+/// them, refitted as [`transforms::update_scaled`] fits them); the Gaussians are kept. A
 /// bone all of whose weights round to zero is dropped (the rest keep their order), so the
 /// file has no joint that moves nothing. The rig's own bind pose, where it has one, is kept.
 pub fn quantize_rig(seq: &Sequence, rig: Rig, scale: u32, sweeps: usize) -> Rig {
@@ -929,8 +988,14 @@ pub fn quantize_rig(seq: &Sequence, rig: Rig, scale: u32, sweeps: usize) -> Rig 
         rest: rig.bind_pose(seq.rest),
         ..*seq
     };
+    // A rig with scale tracks is refitted as the scale rounds fit it, a rigid one rigidly.
+    let scaled = rig.scaled_bones() > 0;
     for _ in 0..sweeps {
-        transforms::update(&bind, &influences, &mut world, k);
+        if scaled {
+            transforms::update_scaled(&bind, &influences, &mut world, k);
+        } else {
+            transforms::update(&bind, &influences, &mut world, k);
+        }
     }
     let rest = rig.rest.clone();
     Rig {

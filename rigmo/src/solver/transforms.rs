@@ -190,6 +190,26 @@ pub const SWEEPS_PER_STEP: usize = 3;
 /// and is kept up to date as the bones move in turn (block coordinate descent, the same
 /// order in every frame); the frame's error comes from the same sums.
 pub fn update(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize) -> f64 {
+    step(seq, influences, world, k, false)
+}
+
+/// The smallest and largest uniform scale [`update_scaled`] gives a bone. A bone's scale
+/// stands in for what its rigid motion and blends cannot follow (a bulge, a squash);
+/// the scale rounds' measured scales stayed within 0.89..1.15 on the shared sequences, so
+/// this only keeps a bone whose support nearly vanishes from collapsing or exploding.
+pub const SCALE_RANGE: (f64, f64) = (0.5, 2.0);
+
+/// As [`update`], but each bone's motion is the best similarity (rotation, translation
+/// and uniform scale, Umeyama's closed form) rather than the best rigid motion, its scale
+/// rounded to the nearest float16 value within [`SCALE_RANGE`] (the value USD's half3
+/// joint scales hold exactly) and its translation solved for that scale. The error is a
+/// parabola in the scale and the rotation does not depend on it, so the nearest float16
+/// scale to the optimum is the best of them: a bone's update never raises the error.
+pub fn update_scaled(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize) -> f64 {
+    step(seq, influences, world, k, true)
+}
+
+fn step(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, scaled: bool) -> f64 {
     let support = supports(influences, k);
     let moments: Vec<SupportMoments> = support.iter().map(|sup| SupportMoments::new(seq.rest, sup)).collect();
     let pairs = OverlapMoments::new(seq.rest, influences, &support);
@@ -235,9 +255,13 @@ pub fn update(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k:
                             *v = d[a][c] - m[a][c];
                         }
                     }
-                    let Some(new) = moments[b].sums(&old, wr, &wprt).solve(&old.rot) else {
+                    let sums = moments[b].sums(&old, wr, &wprt);
+                    let Some(mut new) = sums.solve(&old.rot) else {
                         continue;
                     };
+                    if scaled {
+                        new = with_scale(&sums, new, &old);
+                    }
                     let delta = Rigid {
                         rot: new.rot - old.rot,
                         trans: new.trans - old.trans,
@@ -268,6 +292,20 @@ pub fn update(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k:
         )
         .collect();
     errors.iter().sum()
+}
+
+/// `rigid` (the best rigid motion for `sums`) with the best float16 uniform scale in
+/// [`SCALE_RANGE`]; where the points have no spread, `old`'s scale is kept.
+fn with_scale(sums: &crate::math::ProcrustesSums, rigid: Rigid, old: &Rigid) -> Rigid {
+    // The degenerate solve returns the prior, which may carry the old scale.
+    let rot = DMat3::from_quat(rigid.quat());
+    let s = match sums.fit_scale(&rot) {
+        Some(s) => crate::math::round_to_f16(s.clamp(SCALE_RANGE.0, SCALE_RANGE.1)),
+        None => crate::math::round_to_f16(old.uniform_scale()),
+    };
+    let (pbar, ybar) = (sums.sum_p / sums.weight, sums.sum_y / sums.weight);
+    let rot = rot * s;
+    Rigid::new(rot, ybar - rot * pbar)
 }
 
 /// Σ_i |v_ti − v̂_ti|² of one frame under its bone motions.
