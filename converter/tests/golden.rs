@@ -334,13 +334,13 @@ fn more_tries_keep_the_rig_of_the_best_seed() -> anyhow::Result<()> {
     let lowest = singles
         .iter()
         .enumerate()
-        .min_by(|(a, x), (b, y)| x.solve.rest_e_rms.total_cmp(&y.solve.rest_e_rms).then(a.cmp(b)))
+        .min_by(|(a, x), (b, y)| x.solve.scale_e_rms.total_cmp(&y.solve.scale_e_rms).then(a.cmp(b)))
         .map(|(i, _)| i)
         .expect("three solves");
     // The seeds end at different rigs here, so the choice is a real one.
-    assert!(singles.iter().any(|s| s.solve.rest_e_rms != singles[0].solve.rest_e_rms));
+    assert!(singles.iter().any(|s| s.solve.scale_e_rms != singles[0].solve.scale_e_rms));
     assert_eq!(best.solve.seed, 5 + lowest as u64);
-    assert_eq!(best.solve.rest_e_rms, singles[lowest].solve.rest_e_rms);
+    assert_eq!(best.solve.scale_e_rms, singles[lowest].solve.scale_e_rms);
     assert_eq!(best.metrics.e_rms, singles[lowest].metrics.e_rms);
     assert!(singles.iter().all(|s| best.metrics.e_rms <= s.metrics.e_rms + 1e-12));
     assert_eq!(singles[1].solve.seed, 6);
@@ -404,7 +404,35 @@ fn the_tracks_share_one_view_and_nodes_carry_float32_digits() -> anyhow::Result<
         // Every sampler's keys lie in one buffer view, at their own offsets.
         let accessor = |i: &serde_json::Value| &doc["accessors"][i.as_u64().unwrap() as usize];
         let samplers = doc["animations"][0]["samplers"].as_array().unwrap();
-        assert_eq!(samplers.len(), 2 * (done.rig.bone_count() + 1));
+        // A translation and a rotation track per joint, and a scale track for each bone the
+        // scale rounds gave a scale other than 1, whose keys are that float16 scale (times
+        // the quantised positions' size, which a quantised file's bone nodes carry), its
+        // node's own scale the first key.
+        let scaled = done.rig.scaled_bones();
+        assert!(scaled > 0, "the flag's bones all stayed rigid");
+        assert_eq!(samplers.len(), 2 * (done.rig.bone_count() + 1) + scaled);
+        let mut scale_tracks = 0;
+        for ch in doc["animations"][0]["channels"].as_array().unwrap() {
+            if ch["target"]["path"] != "scale" {
+                continue;
+            }
+            scale_tracks += 1;
+            let j = ch["target"]["node"].as_u64().unwrap() as usize - 2;
+            assert!(done.rig.is_scaled(j), "bone {j} has a scale track but no scale");
+            let out = accessor(&samplers[ch["sampler"].as_u64().unwrap() as usize]["output"]);
+            assert_eq!(
+                (out["type"].as_str(), out["count"].as_u64()),
+                (Some("VEC3"), Some(done.rig.frame_count() as u64))
+            );
+            let s = done.rig.bone_scale(0, j);
+            assert_eq!(s, rigmo::math::round_to_f16(s));
+            if !quantize {
+                // A node whose first key is 1 leaves its scale out, glTF's default.
+                let own = doc["nodes"][j + 2]["scale"][0].as_f64().unwrap_or(1.0);
+                assert_eq!(own as f32, s as f32, "bone {j}");
+            }
+        }
+        assert_eq!(scale_tracks, scaled);
         let views: std::collections::BTreeSet<u64> = samplers
             .iter()
             .map(|s| accessor(&s["output"])["bufferView"].as_u64().unwrap())

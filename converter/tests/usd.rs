@@ -36,7 +36,7 @@ out = {
     "indices": list(binding.GetJointIndicesPrimvar().Get()),
     "weights": list(binding.GetJointWeightsPrimvar().Get()),
     "element_size": binding.GetJointIndicesPrimvar().GetElementSize(),
-    "translations": [], "rotations": [], "usdskel": [],
+    "translations": [], "rotations": [], "scales": [], "usdskel": [],
 }
 cache = UsdSkel.Cache()
 skel_root = UsdSkel.Root(root)
@@ -46,6 +46,7 @@ skinning = cache.GetSkinningQuery(mesh.GetPrim())
 for t in range(int(out["start"]), int(out["end"]) + 1):
     out["translations"].append([list(v) for v in anim.GetTranslationsAttr().Get(t)])
     out["rotations"].append([[q.GetImaginary()[0], q.GetImaginary()[1], q.GetImaginary()[2], q.GetReal()] for q in anim.GetRotationsAttr().Get(t)])
+    out["scales"].append([list(v) for v in anim.GetScalesAttr().Get(t)])
     xforms = query.ComputeSkinningTransforms(t)
     pts = mesh.GetPointsAttr().Get(t)
     skinning.ComputeSkinnedPoints(xforms, pts, t)
@@ -68,6 +69,7 @@ struct Dump {
     element_size: usize,
     translations: Vec<Vec<[f64; 3]>>,
     rotations: Vec<Vec<[f64; 4]>>,
+    scales: Vec<Vec<[f64; 3]>>,
     usdskel: Vec<Vec<[f64; 3]>>,
 }
 
@@ -107,7 +109,8 @@ fn skin_from_usd(d: &Dump) -> Vec<Vec<[f64; 3]>> {
             let local: Vec<DMat4> = (0..d.joints.len())
                 .map(|j| {
                     let q = d.rotations[t][j];
-                    DMat4::from_rotation_translation(
+                    DMat4::from_scale_rotation_translation(
+                        DVec3::from(d.scales[t][j]),
                         DQuat::from_xyzw(q[0], q[1], q[2], q[3]).normalize(),
                         DVec3::from(d.translations[t][j]),
                     )
@@ -168,6 +171,8 @@ fn usd_and_gltf_reproduce_the_same_rig() -> anyhow::Result<()> {
         ..Default::default()
     };
     let c = convert(&mesh, &opts, &mut |_| {})?;
+    // Some bones carry a scale track, so the comparison below covers USD's half3 scales.
+    assert!(c.rig.scaled_bones() > 0, "every bone stayed rigid");
     let glb = evaluate_glb(&write_glb(&mesh, &c.rest, &c.rig, &GltfOptions::default()))?;
     let rig_frames: Vec<Vec<[f64; 3]>> = (0..mesh.frame_count())
         .map(|t| c.rig.deform(&c.rest, t).iter().map(|p| p.to_array()).collect())

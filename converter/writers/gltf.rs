@@ -433,7 +433,10 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
             b.accessor_at(keys_view, r_at, FLOAT, t_count, "VEC4", false, None)
         };
         let sa = s_at.map(|at| b.accessor_at(keys_view, at, FLOAT, t_count, "VEC3", false, None));
-        for (acc, path) in [(ta, "translation"), (ra, "rotation")].into_iter().chain(sa.map(|sa| (sa, "scale"))) {
+        for (acc, path) in [(ta, "translation"), (ra, "rotation")]
+            .into_iter()
+            .chain(sa.map(|sa| (sa, "scale")))
+        {
             samplers.push(json!({"input": time_acc, "output": acc, "interpolation": "LINEAR"}));
             channels.push(json!({"sampler": samplers.len() - 1, "target": {"node": node, "path": path}}));
         }

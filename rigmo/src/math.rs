@@ -127,7 +127,11 @@ pub fn round_to_f16(x: f64) -> f64 {
     let q = x / step;
     let r = q.round();
     // Ties to even, as IEEE rounding does.
-    let r = if (q - q.trunc()).abs() == 0.5 && r % 2.0 != 0.0 { r - q.signum() } else { r };
+    let r = if (q - q.trunc()).abs() == 0.5 && r % 2.0 != 0.0 {
+        r - q.signum()
+    } else {
+        r
+    };
     r * step
 }
 

@@ -41,9 +41,9 @@ pub fn evaluate_glb(bytes: &[u8]) -> anyhow::Result<Vec<Vec<[f64; 3]>>> {
         .collect();
     let anim = doc.animations().next().ok_or_else(|| anyhow::anyhow!("no animation"))?;
     let node_count = doc.nodes().len();
-    // Per node: its translation and rotation keys, where the clip animates them.
-    type Track = (Option<Vec<[f32; 3]>>, Option<Vec<[f32; 4]>>);
-    let mut tracks: Vec<Track> = vec![(None, None); node_count];
+    // Per node: its translation, rotation and scale keys, where the clip animates them.
+    type Track = (Option<Vec<[f32; 3]>>, Option<Vec<[f32; 4]>>, Option<Vec<[f32; 3]>>);
+    let mut tracks: Vec<Track> = vec![(None, None, None); node_count];
     let mut frames = 0;
     for ch in anim.channels() {
         let r = ch.reader(get);
@@ -52,6 +52,7 @@ pub fn evaluate_glb(bytes: &[u8]) -> anyhow::Result<Vec<Vec<[f64; 3]>>> {
         match r.read_outputs().unwrap() {
             gltf::animation::util::ReadOutputs::Translations(t) => tracks[idx].0 = Some(t.collect()),
             gltf::animation::util::ReadOutputs::Rotations(q) => tracks[idx].1 = Some(q.into_f32().collect()),
+            gltf::animation::util::ReadOutputs::Scales(s) => tracks[idx].2 = Some(s.collect()),
             _ => anyhow::bail!("unexpected channel"),
         }
     }
@@ -68,6 +69,7 @@ pub fn evaluate_glb(bytes: &[u8]) -> anyhow::Result<Vec<Vec<[f64; 3]>>> {
             let (t, r, s) = n.transform().decomposed();
             let t = tracks[i].0.as_ref().map_or(t, |v| v[f]);
             let r = tracks[i].1.as_ref().map_or(r, |v| v[f]);
+            let s = tracks[i].2.as_ref().map_or(s, |v| v[f]);
             Mat4::from_scale_rotation_translation(Vec3::from(s), Quat::from_array(r), Vec3::from(t))
         };
         let world = |mut i: usize| -> Mat4 {

@@ -32,15 +32,22 @@ fn three_bone_cylinder_is_recovered_for_every_k() {
             assert!(e < 0.5, "K={k}: E_RMS {e}");
         }
         // The rig's own deformation (from its bind pose) must match the solver's error
-        // bookkeeping, and the bind-pose rounds can only have lowered the alternation's.
+        // bookkeeping, and the bind-pose and scale rounds can only have lowered the
+        // alternation's.
         let e_rig = rig_e_rms(&seq, &rig);
         let alternation = report.e_rms_history.iter().cloned().fold(f64::INFINITY, f64::min);
         assert!(
-            (e_rig - report.rest_e_rms).abs() < 1e-6 * (1.0 + e_rig),
+            (e_rig - report.scale_e_rms).abs() < 1e-6 * (1.0 + e_rig),
             "{e_rig} vs {}",
-            report.rest_e_rms
+            report.scale_e_rms
         );
         assert!(report.rest_e_rms <= alternation, "{} after {alternation}", report.rest_e_rms);
+        assert!(
+            report.scale_e_rms <= report.rest_e_rms,
+            "{} after {}",
+            report.scale_e_rms,
+            report.rest_e_rms
+        );
     }
 }
 
@@ -1005,7 +1012,7 @@ fn best_of_tries_keeps_the_lowest_error_and_the_earlier_of_equal_ones() {
             Ok((
                 rig.clone(),
                 SolveReport {
-                    rest_e_rms: e,
+                    scale_e_rms: e,
                     seed: one.seed,
                     ..report.clone()
                 },
@@ -1015,7 +1022,7 @@ fn best_of_tries_keeps_the_lowest_error_and_the_earlier_of_equal_ones() {
     .unwrap();
     assert_eq!(seeds_solved, vec![10, 11, 12, 13]);
     assert_eq!(events, vec![(1, 4, 10), (2, 4, 11), (3, 4, 12), (4, 4, 13)]);
-    assert_eq!((kept.seed, kept.rest_e_rms), (11, 0.1));
+    assert_eq!((kept.seed, kept.scale_e_rms), (11, 0.1));
 
     // One try reports no Try event, and a failing try ends the run with its error.
     let mut events = 0;
