@@ -950,7 +950,8 @@ fn finish(
         progress,
     );
     report.scale_iterations = scaled.rounds;
-    report.scale_e_rms = crate::metrics::e_rms_from_sum(scaled.err, seq.vertices, seq.frame_count, diag);
+    let err = scale::drop_small_scales(&bind, &state.influences, &mut state.world, state.k, scaled.err);
+    report.scale_e_rms = crate::metrics::e_rms_from_sum(err, seq.vertices, seq.frame_count, diag);
     let (influences, world, kept) = prune(state.influences, state.world, state.k, seq.frame_count);
     let kept = kept.len();
     report.bones_used = kept;
@@ -988,11 +989,12 @@ pub fn quantize_rig(seq: &Sequence, rig: Rig, scale: u32, sweeps: usize) -> Rig 
         rest: rig.bind_pose(seq.rest),
         ..*seq
     };
-    // A rig with scale tracks is refitted as the scale rounds fit it, a rigid one rigidly.
-    let scaled = rig.scaled_bones() > 0;
+    // Bones with scale tracks are refitted as the scale rounds fit them, the others rigidly.
+    let may_scale: Vec<bool> = kept.iter().map(|&b| rig.is_scaled(b)).collect();
+    let scaled = may_scale.iter().any(|&m| m);
     for _ in 0..sweeps {
         if scaled {
-            transforms::update_scaled(&bind, &influences, &mut world, k);
+            transforms::update_scaled(&bind, &influences, &mut world, k, &may_scale);
         } else {
             transforms::update(&bind, &influences, &mut world, k);
         }

@@ -52,7 +52,7 @@ pub fn refine(
         if best.rounds.is_multiple_of(super::rest::ROUNDS_PER_WEIGHT_STEP) {
             weights::update(seq, &wor, k, cfg, &mut inf);
         }
-        let e = transforms::update_scaled(seq, &inf, &mut wor, k);
+        let e = transforms::update_scaled(seq, &inf, &mut wor, k, &vec![true; k]);
         best.rounds += 1;
         let gained = best.err - e;
         if e < best.err {
@@ -75,4 +75,72 @@ pub fn refine(
         }
     }
     best
+}
+
+/// How many times its share of the rig's numbers a bone's scale track must take off the
+/// squared error to be kept ([`drop_small_scales`]): 1, the break-even of error against
+/// size in their relative terms. On sydney_md2, 0 (every track kept), 1 and 4 gave E_RMS
+/// 0.4920, 0.4960 and 0.5027 (0.5072 rigid) for 441, 405 and 365 KiB (319 rigid)
+/// (session 35, `rigmo convert` at the defaults).
+pub const SCALE_GAIN_PER_SHARE: f64 = 1.0;
+
+/// The share of the rig's numbers one scale track adds: T of about 7 per vertex (bind
+/// position and weights) and 7 per bone and frame (translation and rotation). What a file
+/// stores per number differs little between them (float32 mostly), so this is about the
+/// share of the file too.
+pub fn track_share(vertices: usize, frames: usize, bones: usize) -> f64 {
+    frames as f64 / (7.0 * vertices as f64 + 7.0 * (bones * frames) as f64).max(1.0)
+}
+
+/// Sets to 1 the scales of bones whose scale track lowers Σ|v − v̂|² by less than
+/// [`SCALE_GAIN_PER_SHARE`] × [`track_share`] of `err` (each bone with the others held,
+/// its translation refitted for scale 1), and returns the error after (summed again over
+/// the vertices where a track was dropped, as the bones' supports overlap). A track costs
+/// 12 bytes a frame in the file whatever it gains: on sydney_md2, whose error is mostly its
+/// 8-bit vertex noise, every one of 48 bones took a scale for 0.970× the E_RMS and 1.38×
+/// the .glb. With the weights and the other bones fixed, a bone's error is a
+/// parabola in its scale with curvature `spread` = Σ_i w_i² |p_i − p̄|² (p̄ the
+/// w²-weighted centroid, the same in every frame), least at the fitted s_t, so scale 1
+/// costs exactly `spread` · Σ_t (s_t − 1)², and the best rigid motion keeps the rotation
+/// and moves the translation by (s_t − 1)·R·p̄.
+pub fn drop_small_scales(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, err: f64) -> f64 {
+    let frames = seq.frame_count;
+    let share = SCALE_GAIN_PER_SHARE * track_share(seq.vertices, frames, k);
+    let support = transforms::supports(influences, k);
+    let mut dropped = false;
+    for (b, sup) in support.iter().enumerate() {
+        let (mut w2, mut p, mut pp) = (0.0, glam::DVec3::ZERO, 0.0);
+        for &(i, w) in sup {
+            let q = seq.rest[i as usize];
+            w2 += w * w;
+            p += w * w * q;
+            pp += w * w * q.length_squared();
+        }
+        if !(w2 > 0.0) {
+            continue;
+        }
+        let centroid = p / w2;
+        let spread = (pp - w2 * centroid.length_squared()).max(0.0);
+        let scales: Vec<f64> = (0..frames)
+            .map(|t| crate::math::round_to_f16(world[t * k + b].uniform_scale()))
+            .collect();
+        if scales.iter().all(|&s| s == 1.0) {
+            continue;
+        }
+        let cost: f64 = spread * scales.iter().map(|s| (s - 1.0) * (s - 1.0)).sum::<f64>();
+        if cost >= share * err {
+            continue;
+        }
+        for (t, &s) in scales.iter().enumerate() {
+            let m = &mut world[t * k + b];
+            let rot = m.rot * (1.0 / s);
+            *m = Rigid::new(rot, m.trans + (s - 1.0) * (rot * centroid));
+        }
+        dropped = true;
+    }
+    if dropped {
+        transforms::vertex_errors(seq, influences, world, k).iter().sum()
+    } else {
+        err
+    }
 }

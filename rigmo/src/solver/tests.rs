@@ -1066,3 +1066,105 @@ fn an_automatic_tolerance_shrinks_with_the_iteration_bound() {
         Err(RigError::InvalidOption { name: "tolerance", .. })
     ));
 }
+
+/// A ball that breathes: every point at s_t = 1 + `amplitude`·sin(0.7 t) (a float16
+/// value) times its rest offset from the centre, moving along a line, each coordinate of
+/// each frame after the first off by up to ±`noise`. Without noise no rigid motion follows
+/// it, and one bone with a scale track does, exactly.
+fn breathing_ball(frames: usize, amplitude: f64, noise: f64) -> (Vec<DVec3>, Vec<[f32; 3]>, Vec<f64>) {
+    let mut rest = Vec::new();
+    for a in 0..12 {
+        for b in 1..8 {
+            let (theta, phi) = (a as f64 * std::f64::consts::TAU / 12.0, b as f64 * std::f64::consts::PI / 8.0);
+            rest.push(DVec3::new(phi.sin() * theta.cos(), phi.cos(), phi.sin() * theta.sin()) * 2.0 + DVec3::new(1.0, 0.5, -0.25));
+        }
+    }
+    let centre = DVec3::new(1.0, 0.5, -0.25);
+    let scales: Vec<f64> = (0..frames)
+        .map(|t| crate::math::round_to_f16(1.0 + amplitude * (t as f64 * 0.7).sin()))
+        .collect();
+    let mut out = Vec::new();
+    for (t, s) in scales.iter().enumerate() {
+        for (i, p) in rest.iter().enumerate() {
+            // A fixed pseudo-random offset per (frame, vertex, axis), in [-1, 1].
+            let jitter = |axis: usize| -> f64 {
+                let h = (t * 7919 + i * 104_729 + axis * 15_485_863) as u64;
+                let h = h.wrapping_mul(0x9e37_79b9_7f4a_7c15) >> 11;
+                (h as f64 / (1u64 << 53) as f64) * 2.0 - 1.0
+            };
+            let off = if t == 0 {
+                DVec3::ZERO
+            } else {
+                DVec3::new(jitter(0), jitter(1), jitter(2)) * noise
+            };
+            let v = centre + (*p - centre) * *s + DVec3::new(0.1 * t as f64, 0.0, 0.0) + off;
+            out.push([v.x as f32, v.y as f32, v.z as f32]);
+        }
+    }
+    (rest, out, scales)
+}
+
+#[test]
+fn the_scale_rounds_fit_a_breathing_ball_with_one_scaled_bone() {
+    let (rest, frames, scales) = breathing_ball(12, 0.3, 0.0);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let cfg = SolverConfig {
+        bones: 1,
+        ..Default::default()
+    };
+    let (rig, report) = solve(&seq, &cfg, &mut quiet).unwrap();
+    // Rigid, the best is a compromise; scaled, the fit is exact up to the float16 steps of
+    // the scale relative to the bind pose the rounds before found (2⁻¹¹ of the radius).
+    assert!(report.rest_e_rms > 10.0, "rigid E_RMS {}", report.rest_e_rms);
+    assert!(report.scale_e_rms < 0.1, "scaled E_RMS {}", report.scale_e_rms);
+    assert!(report.scale_iterations > 0);
+    assert_eq!((rig.scaled_bones(), report.scaled_bones), (1, 1));
+    // The bone's scale is the ball's, relative to the bind pose the rig was fitted to.
+    let ratio = rig.bone_scale(0, 0);
+    for (t, s) in scales.iter().enumerate() {
+        let want = crate::math::round_to_f16(s / scales[0] * ratio);
+        assert!(
+            (rig.bone_scale(t, 0) - want).abs() <= 2e-3 * want,
+            "frame {t}: {} vs {want}",
+            rig.bone_scale(t, 0)
+        );
+    }
+    assert!((rig_e_rms(&seq, &rig) - report.scale_e_rms).abs() < 1e-6);
+    // Without the rounds the bone stays rigid, and the solve is the same up to them.
+    let rigid = SolverConfig {
+        scale_iterations: Iterations::Fixed(0),
+        ..cfg
+    };
+    let (rig0, report0) = solve(&seq, &rigid, &mut quiet).unwrap();
+    assert_eq!((rig0.scaled_bones(), report0.scale_iterations), (0, 0));
+    assert_eq!(report0.rest_e_rms, report.rest_e_rms);
+    assert_eq!(report0.scale_e_rms, report0.rest_e_rms);
+}
+
+#[test]
+fn a_scale_track_that_gains_less_than_its_share_is_dropped() {
+    // Breathing by 0.1% under noise of ±2.5% of the radius: the scale takes off a sliver of
+    // the squared error, less than the 1.8% of the rig's numbers its track would add
+    // (12 frames over 7 × 84 vertices and 7 × 12 bone-frames), so the bone stays rigid.
+    let (rest, frames, _) = breathing_ball(12, 0.001, 0.05);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let cfg = SolverConfig {
+        bones: 1,
+        ..Default::default()
+    };
+    let (rig, report) = solve(&seq, &cfg, &mut quiet).unwrap();
+    assert!(report.scale_iterations > 0);
+    assert_eq!((rig.scaled_bones(), report.scaled_bones), (0, 0));
+    assert!((rig_e_rms(&seq, &rig) - report.scale_e_rms).abs() < 1e-9 * (1.0 + report.scale_e_rms));
+    // The same breathing without the noise is all of the error, and keeps its track.
+    let (rest, frames, _) = breathing_ball(12, 0.01, 0.0);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let (rig, report) = solve(&seq, &cfg, &mut quiet).unwrap();
+    assert_eq!(rig.scaled_bones(), 1);
+    assert!(
+        report.scale_e_rms < 0.5 * report.rest_e_rms,
+        "{} after {}",
+        report.scale_e_rms,
+        report.rest_e_rms
+    );
+}

@@ -190,7 +190,7 @@ pub const SWEEPS_PER_STEP: usize = 3;
 /// and is kept up to date as the bones move in turn (block coordinate descent, the same
 /// order in every frame); the frame's error comes from the same sums.
 pub fn update(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize) -> f64 {
-    step(seq, influences, world, k, false)
+    step(seq, influences, world, k, None)
 }
 
 /// The smallest and largest uniform scale [`update_scaled`] gives a bone. A bone's scale
@@ -205,11 +205,12 @@ pub const SCALE_RANGE: (f64, f64) = (0.5, 2.0);
 /// joint scales hold exactly) and its translation solved for that scale. The error is a
 /// parabola in the scale and the rotation does not depend on it, so the nearest float16
 /// scale to the optimum is the best of them: a bone's update never raises the error.
-pub fn update_scaled(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize) -> f64 {
-    step(seq, influences, world, k, true)
+/// Only the bones `may_scale` [K] marks get a scale; the others stay rigid.
+pub fn update_scaled(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, may_scale: &[bool]) -> f64 {
+    step(seq, influences, world, k, Some(may_scale))
 }
 
-fn step(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, scaled: bool) -> f64 {
+fn step(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, may_scale: Option<&[bool]>) -> f64 {
     let support = supports(influences, k);
     let moments: Vec<SupportMoments> = support.iter().map(|sup| SupportMoments::new(seq.rest, sup)).collect();
     let pairs = OverlapMoments::new(seq.rest, influences, &support);
@@ -259,7 +260,7 @@ fn step(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize
                     let Some(mut new) = sums.solve(&old.rot) else {
                         continue;
                     };
-                    if scaled {
+                    if may_scale.is_some_and(|m| m[b]) {
                         new = with_scale(&sums, new, &old);
                     }
                     let delta = Rigid {
