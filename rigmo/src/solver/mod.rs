@@ -580,8 +580,8 @@ pub fn sample_frames(frames: usize, count: usize) -> Vec<usize> {
 
 /// Runs `solve_once` (any of the solve functions, for one start) `cfg.tries` times with
 /// seeds `cfg.seed`, `cfg.seed + 1`, ..., and keeps the rig whose solve ended at the
-/// lowest error (`SolveReport::scale_e_rms`, its last stage's; the earlier of equal ones). A try that fails
-/// ends the whole run with its error; `tries` = 0 is refused by the first solve. With more
+/// lowest error (`SolveReport::scale_e_rms`, its last stage's; the earlier of equal
+/// ones). A try that fails ends the whole run with its error; `tries` = 0 is refused by the first solve. With more
 /// than one try, each starts with [`Progress::Try`], so that a progress display can say
 /// which solve its counts belong to; `solve_once` reports to the `progress` it is given.
 pub fn best_of_tries(

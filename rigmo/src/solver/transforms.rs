@@ -195,8 +195,9 @@ pub fn update(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k:
 
 /// The smallest and largest uniform scale [`update_scaled`] gives a bone. A bone's scale
 /// stands in for what its rigid motion and blends cannot follow (a bulge, a squash);
-/// the scale rounds' measured scales stayed within 0.89..1.15 on the shared sequences, so
-/// this only keeps a bone whose support nearly vanishes from collapsing or exploding.
+/// fitted freely from v0.20.0's rigs of fox_run, morphsphere and a soft body, the scales
+/// stayed within 0.89..1.15 (session 35), so this only keeps a bone whose support nearly
+/// vanishes from collapsing or exploding.
 pub const SCALE_RANGE: (f64, f64) = (0.5, 2.0);
 
 /// As [`update`], but each bone's motion is the best similarity (rotation, translation
