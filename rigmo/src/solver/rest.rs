@@ -164,8 +164,7 @@ pub fn refine(
     let mut momentum = super::Momentum::new(cfg.rest_extrapolation);
     // Σ|v − v̂|² of (rest, inf, wor): what an undone round goes back to.
     let mut err_now = err;
-    let mut stalls = 0;
-    let tolerance = rest_tolerance(cfg, seq.vertices, seq.frame_count);
+    let mut stalls = Stalls::new(cfg, seq);
     while best.rounds < rounds && crate::metrics::e_rms_from_sum(best.err, seq.vertices, seq.frame_count, diag) > super::EXACT_E_RMS {
         let now = Sequence { rest: &rest, ..*seq };
         let world_before = momentum.on().then(|| wor.clone());
@@ -210,16 +209,40 @@ pub fn refine(
         if undone {
             continue;
         }
-        if gained < tolerance * best.err {
-            stalls += 1;
-            if stalls >= cfg.patience.max(1) {
-                break;
-            }
-        } else {
-            stalls = 0;
+        if stalls.stop_after(gained, best.err) {
+            break;
         }
     }
     best
+}
+
+/// The stop rule of the rounds after the alternation (bind pose, scale): `cfg.patience`
+/// rounds in a row that each take less than [`rest_tolerance`] of the best error off it.
+pub(super) struct Stalls {
+    tolerance: f64,
+    patience: usize,
+    in_a_row: usize,
+}
+
+impl Stalls {
+    pub(super) fn new(cfg: &SolverConfig, seq: &Sequence) -> Self {
+        Stalls {
+            tolerance: rest_tolerance(cfg, seq.vertices, seq.frame_count),
+            patience: cfg.patience.max(1),
+            in_a_row: 0,
+        }
+    }
+
+    /// After a round that took `gained` off the error, now at best `best`: whether the
+    /// rounds stop here.
+    pub(super) fn stop_after(&mut self, gained: f64, best: f64) -> bool {
+        if gained < self.tolerance * best {
+            self.in_a_row += 1;
+        } else {
+            self.in_a_row = 0;
+        }
+        self.in_a_row >= self.patience
+    }
 }
 
 #[cfg(test)]

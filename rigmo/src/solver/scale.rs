@@ -45,9 +45,8 @@ pub fn refine(
 ) -> Refined {
     let mut best = Refined { rounds: 0, err };
     let (mut inf, mut wor) = (influences.clone(), world.clone());
-    let tolerance = super::rest::rest_tolerance(cfg, seq.vertices, seq.frame_count);
     let e_rms = |err: f64| crate::metrics::e_rms_from_sum(err, seq.vertices, seq.frame_count, diag);
-    let mut stalls = 0;
+    let mut stalls = super::rest::Stalls::new(cfg, seq);
     while best.rounds < rounds && e_rms(best.err) > super::EXACT_E_RMS {
         if best.rounds.is_multiple_of(super::rest::ROUNDS_PER_WEIGHT_STEP) {
             weights::update(seq, &wor, k, cfg, &mut inf);
@@ -65,13 +64,8 @@ pub fn refine(
             of: rounds,
             e_rms: e_rms(best.err),
         });
-        if gained < tolerance * best.err {
-            stalls += 1;
-            if stalls >= cfg.patience.max(1) {
-                break;
-            }
-        } else {
-            stalls = 0;
+        if stalls.stop_after(gained, best.err) {
+            break;
         }
     }
     best
