@@ -128,10 +128,7 @@ impl SolverConfig {
     /// while they still gained (session-23 note on issue 6), and so did the alternation's
     /// own bound on large meshes (session 28).
     pub fn rest_limit(&self, iteration_limit: usize) -> usize {
-        match self.rest_iterations {
-            Iterations::Fixed(n) => n,
-            Iterations::Auto => iteration_limit.saturating_mul(rest::ROUNDS_PER_WEIGHT_STEP),
-        }
+        rounds_limit(self.rest_iterations, iteration_limit)
     }
 
     /// The most scale rounds for a sequence whose full-mesh alternation was bound to
@@ -139,10 +136,16 @@ impl SolverConfig {
     /// ([`SolverConfig::rest_limit`]); the rounds stop at the same stall level, mostly
     /// long before it.
     pub fn scale_limit(&self, iteration_limit: usize) -> usize {
-        match self.scale_iterations {
-            Iterations::Fixed(n) => n,
-            Iterations::Auto => iteration_limit.saturating_mul(rest::ROUNDS_PER_WEIGHT_STEP),
-        }
+        rounds_limit(self.scale_iterations, iteration_limit)
+    }
+}
+
+/// The bound of rounds after an alternation bound to `iteration_limit`: `Auto` gives
+/// [`rest::ROUNDS_PER_WEIGHT_STEP`] times it.
+fn rounds_limit(bound: Iterations, iteration_limit: usize) -> usize {
+    match bound {
+        Iterations::Fixed(n) => n,
+        Iterations::Auto => iteration_limit.saturating_mul(rest::ROUNDS_PER_WEIGHT_STEP),
     }
 }
 
@@ -901,12 +904,9 @@ fn finish(
     report.e_rms_history = state.history.clone();
     report.bones_reseeded = state.reseeded;
     // No iterations asked for means the start's own rig (the network's, for one): its
-    // weights stay as they are, and so does the bind pose.
-    let rounds = if report.iteration_limit == 0 {
-        0
-    } else {
-        cfg.rest_limit(report.iteration_limit)
-    };
+    // weights stay as they are, and so do the bind pose and the bones' rigidity.
+    let no_iterations = report.iteration_limit == 0;
+    let rounds = if no_iterations { 0 } else { cfg.rest_limit(report.iteration_limit) };
     report.rest_limit = rounds;
     let refined = rest::refine(
         seq,
@@ -928,7 +928,7 @@ fn finish(
         .map(|(a, b)| (*a - *b).length())
         .fold(0.0, f64::max);
     report.rest_moved = if diag > 0.0 { moved / diag } else { 0.0 };
-    let scale_rounds = if report.iteration_limit == 0 {
+    let scale_rounds = if no_iterations {
         0
     } else {
         cfg.scale_limit(report.iteration_limit)

@@ -47,11 +47,12 @@ pub fn refine(
     let (mut inf, mut wor) = (influences.clone(), world.clone());
     let e_rms = |err: f64| crate::metrics::e_rms_from_sum(err, seq.vertices, seq.frame_count, diag);
     let mut stalls = super::rest::Stalls::new(cfg, seq);
+    let all_bones = vec![true; k];
     while best.rounds < rounds && e_rms(best.err) > super::EXACT_E_RMS {
         if best.rounds.is_multiple_of(super::rest::ROUNDS_PER_WEIGHT_STEP) {
             weights::update(seq, &wor, k, cfg, &mut inf);
         }
-        let e = transforms::update_scaled(seq, &inf, &mut wor, k, &vec![true; k]);
+        let e = transforms::update_scaled(seq, &inf, &mut wor, k, &all_bones);
         best.rounds += 1;
         let gained = best.err - e;
         if e < best.err {
@@ -103,18 +104,9 @@ pub fn drop_small_scales(seq: &Sequence, influences: &[Influences], world: &mut 
     let support = transforms::supports(influences, k);
     let mut dropped = false;
     for (b, sup) in support.iter().enumerate() {
-        let (mut w2, mut p, mut pp) = (0.0, glam::DVec3::ZERO, 0.0);
-        for &(i, w) in sup {
-            let q = seq.rest[i as usize];
-            w2 += w * w;
-            p += w * w * q;
-            pp += w * w * q.length_squared();
-        }
-        if !(w2 > 0.0) {
+        let Some((centroid, spread)) = transforms::SupportMoments::new(seq.rest, sup).centroid_and_spread() else {
             continue;
-        }
-        let centroid = p / w2;
-        let spread = (pp - w2 * centroid.length_squared()).max(0.0);
+        };
         let scales: Vec<f64> = (0..frames)
             .map(|t| crate::math::round_to_f16(world[t * k + b].uniform_scale()))
             .collect();

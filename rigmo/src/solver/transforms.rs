@@ -37,7 +37,7 @@ pub fn supports(influences: &[Influences], k: usize) -> Vec<Vec<(u32, f64)>> {
 
 /// A bone's frame-independent sums over its support for one transform step (the weights
 /// do not change within it): Σ w², Σ w² p, Σ w² p pᵀ and Σ w² |p|².
-struct SupportMoments {
+pub(super) struct SupportMoments {
     w2: f64,
     p: DVec3,
     ppt: DMat3,
@@ -45,7 +45,7 @@ struct SupportMoments {
 }
 
 impl SupportMoments {
-    fn new(rest: &[DVec3], support: &[(u32, f64)]) -> Self {
+    pub(super) fn new(rest: &[DVec3], support: &[(u32, f64)]) -> Self {
         let mut m = SupportMoments {
             w2: 0.0,
             p: DVec3::ZERO,
@@ -61,6 +61,16 @@ impl SupportMoments {
             m.pp += w2 * p.length_squared();
         }
         m
+    }
+
+    /// The w²-weighted centroid p̄ of the support and its spread Σ w² |p − p̄|², or `None`
+    /// for a support without weight.
+    pub(super) fn centroid_and_spread(&self) -> Option<(DVec3, f64)> {
+        if !(self.w2 > 0.0) {
+            return None;
+        }
+        let centroid = self.p / self.w2;
+        Some((centroid, (self.pp - self.w2 * centroid.length_squared()).max(0.0)))
     }
 
     /// The Procrustes sums of the residual step over the support: vertex i wants
