@@ -234,10 +234,12 @@ pub(crate) fn track(frames: impl Iterator<Item = Rigid>) -> (Vec<f32>, Vec<f32>)
 }
 
 /// [T] joint-local transforms of bone `j` relative to the root joint: T_k,local(t) · B_k,
-/// where B_k places the joint at the bone's Gaussian centre (its bind pose).
+/// where B_k places the joint at the bone's Gaussian centre, oriented along its stretch
+/// axes (its bind pose, [`Rig::bind_joint`]). Its matrix is R·U·S (U the axes): a joint's
+/// rotation R·U and its scale S.
 pub(crate) fn bone_joint_frames(rig: &Rig, j: usize) -> Vec<Rigid> {
     let k = rig.bone_count();
-    let bind = Rigid::translation(rig.bones[j].center);
+    let bind = rig.bind_joint(j);
     (0..rig.frame_count()).map(|t| rig.local[t * k + j].compose(&bind)).collect()
 }
 
@@ -365,8 +367,11 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
     };
     let mut ibm = Vec::with_capacity((k + 1) * 16);
     ibm.extend(Rigid::IDENTITY.to_cols_array_4x4().map(|v| v as f32));
-    for bone in &rig.bones {
-        ibm.extend(Rigid::translation(-bind_center(bone.center)).to_cols_array_4x4().map(|v| v as f32));
+    for j in 0..k {
+        // The inverse of the bind T(c')·R(U): R(Uᵀ)·T(−c'). U is the identity for a rigid bone.
+        let axes_t = rig.axes[j].transpose();
+        let inverse_bind = Rigid::new(axes_t, -(axes_t * bind_center(rig.bones[j].center)));
+        ibm.extend(inverse_bind.to_cols_array_4x4().map(|v| v as f32));
     }
     let ibm_acc = b.floats(&ibm, "MAT4", None, false);
 
@@ -384,15 +389,13 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
         .chain((0..k).map(|j| (j + 2, track(bone_joint_frames(rig, j).into_iter()))))
         .map(|(node, (tr, rot))| (node, tr, rot))
         .collect();
-    // A bone node's scale: its uniform scale at each frame (only bones that have one other
-    // than 1 get a track), times the quantised positions' size where the node carries it.
+    // A bone node's scale: its stretch along its axes at each frame (only bones that have
+    // one other than 1 get a track), times the quantised positions' size where the node
+    // carries it (a uniform scale, so it commutes with the stretch).
     let node_scale = dequant.map_or(1.0, |(_, size)| size as f32);
     let scale_keys = |j: usize| -> Vec<f32> {
         (0..t_count)
-            .flat_map(|t| {
-                let s = rig.bone_scale(t, j) as f32 * node_scale;
-                [s, s, s]
-            })
+            .flat_map(|t| vec_f32(rig.bone_scale(t, j)).map(|s| s * node_scale))
             .collect()
     };
     let scale_tracks: Vec<Option<Vec<f32>>> = std::iter::once(None)
@@ -465,9 +468,9 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
         }));
         // A node's own scale is its first key too (the quantised positions' size alone for a
         // rigid bone of a quantised file).
-        let first_scale = scale_tracks[j + 1].as_ref().map_or(node_scale, |keys| keys[0]);
-        if first_scale != 1.0 {
-            nodes[j + 2]["scale"] = f32_array(&[first_scale; 3]);
+        let first_scale = scale_tracks[j + 1].as_ref().map_or([node_scale; 3], |keys| [keys[0], keys[1], keys[2]]);
+        if first_scale != [1.0; 3] {
+            nodes[j + 2]["scale"] = f32_array(&first_scale);
         }
     }
 

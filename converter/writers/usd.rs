@@ -5,12 +5,13 @@
 //! - `/<Name>`: `SkelRoot`, the default prim. Stage: upAxis Y, metersPerUnit 1 (caches
 //!   carry no units; glTF's metres are assumed), time codes 0..T-1 at the sequence fps.
 //! - `/<Name>/Skeleton`: joints `root`, `root/bone_000`, ...; bind transforms (world) are
-//!   identity for the root and a translation to the Gaussian centre for each bone; rest
-//!   transforms are the same, joint-local.
+//!   identity for the root and, for each bone, a translation to the Gaussian centre after
+//!   a rotation to the bone's stretch axes (the identity for a rigid bone); rest transforms
+//!   are the same, joint-local.
 //! - `/<Name>/Skeleton/Animation`: `SkelAnimation` with one translation and rotation
 //!   sample per joint per frame (root = T_root(t), bone = T_k,local(t) · B_k), and a scale
-//!   sample per joint per frame where some bone has a uniform scale (float16 values, which
-//!   half3 holds exactly), else unit scales authored once.
+//!   sample per joint per frame where some bone has a stretch (its stretch along its axes,
+//!   float16 values, which half3 holds exactly), else unit scales authored once.
 //! - `/<Name>/Mesh`: the rest mesh (triangles, vertex normals, extent) with
 //!   `SkelBindingAPI`: jointIndices/jointWeights primvars (vertex interpolation,
 //!   elementSize 4, the glTF file's quantised weights) and an identity geomBindTransform.
@@ -111,8 +112,8 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &UsdOptions) 
     let mut joints = vec!["root".to_string()];
     joints.extend((0..k).map(|j| format!("root/bone_{j:03}")));
     let mut bind = row_major(&Rigid::IDENTITY);
-    for bone in &rig.bones {
-        bind.extend(row_major(&Rigid::translation(bone.center)));
+    for j in 0..k {
+        bind.extend(row_major(&rig.bind_joint(j)));
     }
     // Bones are children of the root, whose bind is identity, so local rest = world bind.
     let rest_local = bind.clone();
@@ -130,8 +131,8 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &UsdOptions) 
 
     let scales = (rig.scaled_bones() > 0).then(|| {
         (0..t_count)
-            .flat_map(|t| std::iter::once(1.0).chain((0..k).map(move |j| rig.bone_scale(t, j) as f32)))
-            .flat_map(|s| [s, s, s])
+            .flat_map(|t| std::iter::once(DVec3::ONE).chain((0..k).map(move |j| rig.bone_scale(t, j))))
+            .flat_map(vec_f32)
             .collect()
     });
 

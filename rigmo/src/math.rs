@@ -7,10 +7,11 @@
 use glam::{DMat3, DQuat, DVec3};
 
 /// A rigid motion `x ↦ R x + t` (rotation matrix kept beside its quaternion-free form
-/// because the hot loops only multiply). After the solver's scale rounds
-/// ([`crate::solver::scale`]) a bone's motion may also carry a uniform scale, `rot` = s·R:
-/// `apply` and `compose` take it as it is, and [`Rigid::quat`], [`Rigid::uniform_scale`]
-/// and [`Rigid::inverse`] separate it.
+/// because the hot loops only multiply). After the solver's stretch rounds
+/// ([`crate::solver::scale`]) a bone's motion may also stretch along three fixed
+/// orthonormal axes U: `rot` = R·U·S·Uᵀ with S diagonal and positive. `apply` and
+/// `compose` take it as it is; [`Rigid::quat`], [`Rigid::axis_scales`] and
+/// [`Rigid::inverse`] separate it.
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Rigid {
     pub rot: DMat3,
@@ -60,41 +61,45 @@ impl Rigid {
         }
     }
 
+    /// The inverse motion: `rot`'s transpose where it is a rotation (to rounding), so a
+    /// rigid motion's inverse keeps its bits, else its matrix inverse.
     pub fn inverse(&self) -> Rigid {
-        let s = self.scale_if_any();
-        let rt = self.rot.transpose() * (1.0 / (s * s));
+        let rt = if self.is_rotation() {
+            self.rot.transpose()
+        } else {
+            self.rot.inverse()
+        };
         Rigid {
             rot: rt,
             trans: -(rt * self.trans),
         }
     }
 
-    /// The uniform scale s of `rot` = s·R (the cube root of its determinant; 1 to rounding
-    /// for a rotation).
-    pub fn uniform_scale(&self) -> f64 {
-        self.rot.determinant().cbrt()
+    /// Whether `rot` is a rotation to rounding: RᵀR = I within [`SCALE_ROUNDING`].
+    pub fn is_rotation(&self) -> bool {
+        let g = self.rot.transpose() * self.rot;
+        (g - DMat3::IDENTITY).to_cols_array().iter().all(|v| v.abs() <= SCALE_ROUNDING)
     }
 
-    /// [`Rigid::uniform_scale`] where it differs from 1 by more than rounding, else exactly
-    /// 1, so a rigid motion's rotation and inverse keep their bits.
-    fn scale_if_any(&self) -> f64 {
-        let s = self.uniform_scale();
-        if (s - 1.0).abs() > SCALE_ROUNDING {
-            s
-        } else {
-            1.0
-        }
+    /// The stretch along each of the orthonormal `axes` (columns): the lengths of
+    /// `rot · axes`' columns, S's diagonal for `rot` = R·U·S·Uᵀ with U = `axes`; 1 to rounding
+    /// for a rotation.
+    pub fn axis_scales(&self, axes: &DMat3) -> DVec3 {
+        let m = self.rot * *axes;
+        DVec3::new(m.x_axis.length(), m.y_axis.length(), m.z_axis.length())
     }
 
-    /// Unit quaternion of the rotation part, any uniform scale divided out
-    /// (re-orthonormalised through Horn's eigen step so a slightly drifted matrix still
-    /// gives a clean quaternion).
+    /// Unit quaternion of the rotation part: `rot` itself where it is a rotation, else
+    /// `rot` with each column divided by its length, which for `rot` = R·S (a stretch along
+    /// the frame's own axes, as a joint's node carries it) is R. Re-orthonormalised through
+    /// Horn's eigen step, so a slightly drifted matrix still gives a clean quaternion.
     pub fn quat(&self) -> DQuat {
-        let s = self.scale_if_any();
-        if s == 1.0 {
+        if self.is_rotation() {
             DQuat::from_mat3(&self.rot).normalize()
         } else {
-            DQuat::from_mat3(&(self.rot * (1.0 / s))).normalize()
+            let m = self.rot;
+            let cols = [m.x_axis, m.y_axis, m.z_axis].map(|c| c / c.length());
+            DQuat::from_mat3(&DMat3::from_cols(cols[0], cols[1], cols[2])).normalize()
         }
     }
 
@@ -109,8 +114,8 @@ impl Rigid {
     }
 }
 
-/// How far from 1 a rotation matrix's determinant-derived scale may drift by rounding
-/// alone; a scale track's smallest step (float16 at 1, 2⁻¹¹) is far above it.
+/// How far a rotation matrix's RᵀR may drift from I by rounding alone; a scale track's
+/// smallest step (float16 at 1, 2⁻¹¹) is far above it.
 const SCALE_ROUNDING: f64 = 1e-9;
 
 /// `x` rounded to the nearest float16 value (ties to even), for `x` in float16's normal
@@ -296,29 +301,74 @@ impl ProcrustesSums {
         })
     }
 
-    /// The uniform scale s that, with rotation `rot`, best fits the pairs: s·R p + t ≈ y
-    /// (Umeyama 1991: the best R does not depend on s, and s = Σ a (y − ȳ)·R(p − p̄) /
-    /// Σ a |p − p̄|²). `None` where the points have no spread to scale.
-    pub fn fit_scale(&self, rot: &DMat3) -> Option<f64> {
+    /// The best stretched motion `y ≈ R·U·S·Uᵀ p + t` for fixed orthonormal `axes` U
+    /// (columns) and S diagonal, each entry a float16 value within `range`, from
+    /// `alternations` rotation and stretch steps starting at `start`'s rotation and
+    /// stretch along U; `sum_ppt` = Σ a p pᵀ over the same pairs. With S fixed the best R is
+    /// the Procrustes rotation of the stretched points; with R fixed the error is a sum of
+    /// one parabola per axis, Σ_j (s_j² d_j − 2 s_j g_j) with d_j = Σ a (u_j·x)² and
+    /// g_j = Σ a (u_j·x)(R u_j·y) (x = p − p̄, y = y − ȳ), least at s_j = g_j / d_j, so the
+    /// nearest float16 value to it is the best one. Each step is exact for its unknowns, so
+    /// the result fits no worse than `start`. An axis along which the points have no
+    /// spread keeps `start`'s stretch. `None` for pairs without weight.
+    pub fn solve_stretched(&self, sum_ppt: &DMat3, axes: &DMat3, start: &Rigid, range: (f64, f64), alternations: usize) -> Option<Rigid> {
         if !(self.weight > 1e-300) {
             return None;
         }
         let pbar = self.sum_p / self.weight;
         let ybar = self.sum_y / self.weight;
-        let spread = self.sum_pp - self.weight * pbar.length_squared();
-        if !(spread > 1e-12 * self.sum_pp.max(1e-300)) {
-            return None;
-        }
+        let cov = *sum_ppt - DMat3::from_cols(pbar * pbar.x, pbar * pbar.y, pbar * pbar.z) * self.weight;
+        let spread = cov.x_axis.x + cov.y_axis.y + cov.z_axis.z;
         let (pb, yb) = ([pbar.x, pbar.y, pbar.z], [ybar.x, ybar.y, ybar.z]);
-        // tr(R M) with M = Σ a (p − p̄)(y − ȳ)ᵀ: Σ_rc R[c][r] M[r][c].
-        let mut along = 0.0;
-        for r in 0..3 {
-            for c in 0..3 {
-                along += rot.col(r)[c] * (self.sum_pyt[r][c] - self.weight * pb[r] * yb[c]);
+        // m[r][c] = Σ a x_r y_c.
+        let mut m = [[0.0; 3]; 3];
+        for (r, row) in m.iter_mut().enumerate() {
+            for (c, v) in row.iter_mut().enumerate() {
+                *v = self.sum_pyt[r][c] - self.weight * pb[r] * yb[c];
             }
         }
-        let s = along / spread;
-        s.is_finite().then_some(s)
+        let u = [axes.x_axis, axes.y_axis, axes.z_axis];
+        let d = u.map(|uj| uj.dot(cov * uj));
+        // Σ a y (u_j·x), a vector in y's space.
+        let along = u.map(|uj| {
+            DVec3::new(
+                uj.x * m[0][0] + uj.y * m[1][0] + uj.z * m[2][0],
+                uj.x * m[0][1] + uj.y * m[1][1] + uj.z * m[2][1],
+                uj.x * m[0][2] + uj.y * m[1][2] + uj.z * m[2][2],
+            )
+        });
+        let mut s = start.axis_scales(axes).to_array().map(round_to_f16);
+        let stretch = |s: &[f64; 3]| *axes * DMat3::from_diagonal(DVec3::from_array(*s)) * axes.transpose();
+        let unstretch = DMat3::from_diagonal(DVec3::from_array(s.map(|v| 1.0 / v)));
+        let mut rot = start.rot * *axes * unstretch * axes.transpose();
+        for _ in 0..alternations {
+            let p = stretch(&s);
+            let mut sum_pyt = [[0.0; 3]; 3];
+            for (r, row) in sum_pyt.iter_mut().enumerate() {
+                for (c, v) in row.iter_mut().enumerate() {
+                    *v = (0..3).map(|q| p.col(q)[r] * self.sum_pyt[q][c]).sum();
+                }
+            }
+            let ppt = p * *sum_ppt * p;
+            let stretched = ProcrustesSums {
+                weight: self.weight,
+                sum_p: p * self.sum_p,
+                sum_y: self.sum_y,
+                sum_pyt,
+                sum_pp: ppt.x_axis.x + ppt.y_axis.y + ppt.z_axis.z,
+            };
+            rot = stretched.solve(&rot)?.rot;
+            for j in 0..3 {
+                if d[j] > 1e-9 * spread {
+                    let fit = (rot * u[j]).dot(along[j]) / d[j];
+                    if fit.is_finite() {
+                        s[j] = round_to_f16(fit.clamp(range.0, range.1));
+                    }
+                }
+            }
+        }
+        let lin = rot * stretch(&s);
+        Some(Rigid::new(lin, ybar - lin * pbar))
     }
 }
 
@@ -669,14 +719,24 @@ mod tests {
         }
     }
 
+    fn some_axes() -> DMat3 {
+        DMat3::from_quat(DQuat::from_axis_angle(DVec3::new(0.3, 1.0, -0.6).normalize(), 0.9))
+    }
+
     #[test]
-    fn a_scaled_motion_separates_into_scale_rotation_and_inverse() {
+    fn a_stretched_motion_separates_into_stretch_rotation_and_inverse() {
         let q = DQuat::from_axis_angle(DVec3::new(1.0, 2.0, -0.5).normalize(), 0.7);
         let r = Rigid::from_quat_trans(q, DVec3::new(0.3, -1.0, 2.0));
-        let s = Rigid::new(r.rot * 1.25, r.trans);
-        assert!((s.uniform_scale() - 1.25).abs() < 1e-12);
-        assert!((r.uniform_scale() - 1.0).abs() < 1e-12);
-        assert!(s.quat().abs_diff_eq(r.quat(), 1e-12));
+        let u = some_axes();
+        let scales = DVec3::new(1.25, 0.75, 1.0);
+        let s = Rigid::new(r.rot * u * DMat3::from_diagonal(scales) * u.transpose(), r.trans);
+        assert!(s.axis_scales(&u).abs_diff_eq(scales, 1e-12));
+        assert!(r.axis_scales(&u).abs_diff_eq(DVec3::ONE, 1e-12));
+        assert!(!s.is_rotation() && r.is_rotation());
+        // A joint's node carries R·U·S: its rotation is R·U.
+        let node = Rigid::new(s.rot * u, s.trans);
+        let want = q * DQuat::from_mat3(&u);
+        assert!(node.quat().abs_diff_eq(want, 1e-12) || node.quat().abs_diff_eq(-want, 1e-12));
         let id = s.compose(&s.inverse());
         assert!(id.rot.abs_diff_eq(DMat3::IDENTITY, 1e-12));
         assert!(id.trans.length() < 1e-12);
@@ -685,21 +745,47 @@ mod tests {
     }
 
     #[test]
-    fn the_scale_fit_recovers_a_similarity() {
+    fn the_stretch_fit_recovers_a_stretched_motion() {
         let q = DQuat::from_axis_angle(DVec3::new(0.2, -1.0, 0.4).normalize(), 1.1);
-        let truth = Rigid::new(DMat3::from_quat(q) * 0.8, DVec3::new(1.0, 2.0, 3.0));
+        let u = some_axes();
+        // float16 values, so the fit can be exact.
+        let scales = DVec3::new(0.8125, 1.25, 1.0625);
+        let truth = Rigid::new(DMat3::from_quat(q) * u * DMat3::from_diagonal(scales) * u.transpose(), DVec3::new(1.0, 2.0, 3.0));
         let mut sums = ProcrustesSums::default();
+        let mut ppt = DMat3::ZERO;
         for i in 0..20 {
             let p = DVec3::new((i as f64 * 0.7).sin(), (i as f64 * 1.3).cos(), i as f64 * 0.1);
-            sums.add(1.0 + 0.1 * i as f64, p, truth.apply(p));
+            let a = 1.0 + 0.1 * i as f64;
+            sums.add(a, p, truth.apply(p));
+            ppt += DMat3::from_cols(p * p.x, p * p.y, p * p.z) * a;
         }
+        let err = |m: &Rigid| -> f64 {
+            (0..20)
+                .map(|i| {
+                    let p = DVec3::new((i as f64 * 0.7).sin(), (i as f64 * 1.3).cos(), i as f64 * 0.1);
+                    (1.0 + 0.1 * i as f64) * (m.apply(p) - truth.apply(p)).length_squared()
+                })
+                .sum()
+        };
         let rigid = sums.solve(&DMat3::IDENTITY).unwrap();
-        assert!(rigid.quat().abs_diff_eq(q, 1e-9) || rigid.quat().abs_diff_eq(-q, 1e-9));
-        assert!((sums.fit_scale(&rigid.rot).unwrap() - 0.8).abs() < 1e-9);
-        // Points with no spread have no scale.
-        let mut one = ProcrustesSums::default();
-        one.add(1.0, DVec3::ONE, DVec3::ZERO);
-        one.add(2.0, DVec3::ONE, DVec3::X);
-        assert_eq!(one.fit_scale(&DMat3::IDENTITY), None);
+        let mut fit = rigid;
+        let mut last = err(&rigid);
+        for _ in 0..30 {
+            fit = sums.solve_stretched(&ppt, &u, &fit, (0.5, 2.0), 2).unwrap();
+            let e = err(&fit);
+            assert!(e <= last * (1.0 + 1e-12) + 1e-24, "the error rose: {last} → {e}");
+            last = e;
+        }
+        assert!(fit.axis_scales(&u).abs_diff_eq(scales, 1e-9), "{:?}", fit.axis_scales(&u));
+        assert!((fit.rot - truth.rot).abs_diff_eq(DMat3::ZERO, 1e-9));
+        assert!((fit.trans - truth.trans).length() < 1e-9);
+        // Every scale it gives is a float16 value, within the range.
+        let clamped = sums.solve_stretched(&ppt, &u, &rigid, (0.875, 1.125), 3).unwrap();
+        for s in clamped.axis_scales(&u).to_array() {
+            assert!((0.875 - 1e-12..=1.125 + 1e-12).contains(&s), "{s}");
+            assert!((round_to_f16(s) - s).abs() < 1e-12, "{s}");
+        }
+        // Points without weight have no fit.
+        assert!(ProcrustesSums::default().solve_stretched(&ppt, &u, &rigid, (0.5, 2.0), 1).is_none());
     }
 }

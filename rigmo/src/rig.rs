@@ -1,11 +1,12 @@
 //! The rig a solve produces and writers consume: Gaussian bones, sparse influences, a root
-//! SE(3) track and per-bone SE(3) tracks, each bone's optionally with a float16 uniform
-//! scale ([`crate::solver::scale`]). Index letters: i = vertex, k = bone, t = frame.
+//! SE(3) track and per-bone SE(3) tracks, each bone's optionally with a float16 stretch
+//! along its own axes ([`crate::solver::scale`]). Index letters: i = vertex, k = bone,
+//! t = frame.
 
 use crate::gaussian::GaussianBone;
 use crate::math::Rigid;
 use crate::skinning::{skin_points_lbs, Influences};
-use glam::DVec3;
+use glam::{DMat3, DVec3};
 
 #[derive(Clone, Debug)]
 pub struct Rig {
@@ -16,9 +17,14 @@ pub struct Rig {
     /// [T] root motion T_root(t).
     pub root: Vec<Rigid>,
     /// [T, K] local motion T_k,local(t), so the bone's full motion is T_root · T_k,local,
-    /// mapping rest-pose points to frame t. Its `rot` is a rotation times the bone's
-    /// uniform scale at t ([`Rig::bone_scale`]; 1 unless the scale rounds gave it one).
+    /// mapping rest-pose points to frame t. Its `rot` is R·U·S·Uᵀ: a rotation R after a
+    /// stretch S along the bone's axes U ([`Rig::axes`], [`Rig::bone_scale`]; S = I unless
+    /// the stretch rounds gave the bone one).
     pub local: Vec<Rigid>,
+    /// [K] each bone's stretch axes (orthonormal columns, determinant +1), its joint's bind
+    /// orientation in the files: a joint's scale acts along its own axes. The identity for
+    /// a bone without a stretch, so a rigid rig's joints are bound by translation alone.
+    pub axes: Vec<DMat3>,
     /// [N] bind positions the weights and tracks were fitted to, where the solver moved
     /// them off the sequence's first frame ([`crate::solver::rest`]); `None`: the first
     /// frame is the bind pose.
@@ -34,16 +40,34 @@ impl Rig {
         self.root.len()
     }
 
-    /// The uniform scale of bone `j` at frame `t` ([`crate::solver::scale`]), rounded to
-    /// float16 as the solver keeps it: exactly 1 for a rigid motion.
-    pub fn bone_scale(&self, t: usize, j: usize) -> f64 {
-        crate::math::round_to_f16(self.local[t * self.bones.len() + j].uniform_scale())
+    /// The stretch of bone `j` at frame `t` along each of its axes
+    /// ([`crate::solver::scale`]), rounded to float16 as the solver keeps it: exactly 1 for
+    /// a rigid motion. Its joint's scale key.
+    pub fn bone_scale(&self, t: usize, j: usize) -> DVec3 {
+        let s = self.local[t * self.bones.len() + j].axis_scales(&self.axes[j]);
+        DVec3::from_array(s.to_array().map(crate::math::round_to_f16))
     }
 
     /// Whether bone `j`'s track has a scale other than 1 in some frame (the writers give
     /// only those bones a scale track).
     pub fn is_scaled(&self, j: usize) -> bool {
-        (0..self.frame_count()).any(|t| self.bone_scale(t, j) != 1.0)
+        (0..self.frame_count()).any(|t| self.bone_scale(t, j) != DVec3::ONE)
+    }
+
+    /// Bone `j`'s joint in the bind pose: at its Gaussian centre, oriented along its axes.
+    pub fn bind_joint(&self, j: usize) -> Rigid {
+        Rigid::new(self.axes[j], self.bones[j].center)
+    }
+
+    /// Gives each bone the stretch axes `axes` [K] where it is scaled ([`Rig::is_scaled`]
+    /// under them) and the identity where it is not.
+    pub fn set_axes(&mut self, axes: Vec<DMat3>) {
+        self.axes = axes;
+        for j in 0..self.bones.len() {
+            if !self.is_scaled(j) {
+                self.axes[j] = DMat3::IDENTITY;
+            }
+        }
     }
 
     /// How many bones [`Rig::is_scaled`].
@@ -57,7 +81,8 @@ impl Rig {
         self.local[t * k..(t + 1) * k].iter().map(|l| self.root[t].compose(l)).collect()
     }
 
-    /// Builds the local tracks from full bone motions `world` [T, K] and a root track [T].
+    /// Builds the local tracks from full bone motions `world` [T, K] and a root track [T];
+    /// every bone's axes are the identity ([`Rig::set_axes`] sets a stretched rig's).
     pub fn from_world_tracks(bones: Vec<GaussianBone>, influences: Vec<Influences>, root: Vec<Rigid>, world: &[Rigid]) -> Rig {
         let k = bones.len();
         let local = world
@@ -70,6 +95,7 @@ impl Rig {
             influences,
             root,
             local,
+            axes: vec![DMat3::IDENTITY; k],
             rest: None,
         }
     }

@@ -938,27 +938,35 @@ fn finish(
         rest: &refined.rest,
         ..*seq
     };
+    let axes = if scale_rounds > 0 {
+        transforms::stretch_axes(&bind, &state.influences, &state.world, state.k)
+    } else {
+        vec![glam::DMat3::IDENTITY; state.k]
+    };
     let scaled = scale::refine(
         &bind,
         cfg,
         &mut state.influences,
         &mut state.world,
         state.k,
+        &axes,
         refined.err,
         scale_rounds,
         diag,
         progress,
     );
     report.scale_iterations = scaled.rounds;
-    let err = scale::drop_small_scales(&bind, &state.influences, &mut state.world, state.k, scaled.err);
+    let err = scale::drop_small_scales(&bind, &state.influences, &mut state.world, state.k, &axes, scaled.err);
     report.scale_e_rms = crate::metrics::e_rms_from_sum(err, seq.vertices, seq.frame_count, diag);
     let (influences, world, kept) = prune(state.influences, state.world, state.k, seq.frame_count);
+    let kept_axes = kept.iter().map(|&b| axes[b]).collect();
     let kept = kept.len();
     report.bones_used = kept;
     report.bones_pruned = k_req - kept.min(k_req);
     let bones = fit_gaussians(&refined.rest, &influences, kept, diag);
     let root = root_track(seq);
     let mut rig = Rig::from_world_tracks(bones, influences, root, &world);
+    rig.set_axes(kept_axes);
     report.scaled_bones = rig.scaled_bones();
     if refined.rounds > 0 {
         rig.rest = Some(refined.rest);
@@ -989,21 +997,25 @@ pub fn quantize_rig(seq: &Sequence, rig: Rig, scale: u32, sweeps: usize) -> Rig 
         rest: rig.bind_pose(seq.rest),
         ..*seq
     };
-    // Bones with scale tracks are refitted as the scale rounds fit them, the others rigidly.
-    let may_scale: Vec<bool> = kept.iter().map(|&b| rig.is_scaled(b)).collect();
-    let scaled = may_scale.iter().any(|&m| m);
+    // Bones with scale tracks are refitted as the stretch rounds fit them, along the same
+    // axes, the others rigidly.
+    let stretch: Vec<Option<glam::DMat3>> = kept.iter().map(|&b| rig.is_scaled(b).then_some(rig.axes[b])).collect();
+    let axes: Vec<glam::DMat3> = kept.iter().map(|&b| rig.axes[b]).collect();
+    let scaled = stretch.iter().any(|m| m.is_some());
     for _ in 0..sweeps {
         if scaled {
-            transforms::update_scaled(&bind, &influences, &mut world, k, &may_scale);
+            transforms::update_scaled(&bind, &influences, &mut world, k, &stretch);
         } else {
             transforms::update(&bind, &influences, &mut world, k);
         }
     }
     let rest = rig.rest.clone();
-    Rig {
+    let mut out = Rig {
         rest,
         ..Rig::from_world_tracks(bones, influences, rig.root, &world)
-    }
+    };
+    out.set_axes(axes);
+    out
 }
 
 /// Solves from given initial weights (for example the RigMo network's Gaussian skinning)

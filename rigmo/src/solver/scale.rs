@@ -1,19 +1,22 @@
-//! The scale rounds: after the bind-pose rounds, each bone's per-frame motion may also
-//! carry a uniform scale about its support, fitted with the weights (weighted Umeyama in
-//! the transform step, [`transforms::update_scaled`]).
+//! The stretch rounds: after the bind-pose rounds, each bone's per-frame motion may also
+//! stretch along three fixed axes of its own ([`transforms::stretch_axes`]), fitted with
+//! the weights ([`transforms::update_scaled`]).
 //!
 //! Linear blend skinning with rigid bones cannot follow a bulging muscle, a squashing soft
 //! body or a morph that swells a region: the bones around it can only blend rigid
 //! motions. glTF 2.0 and UsdSkel both animate a joint's scale, and every client skins with
-//! the joint's full matrix, so a scale per bone and frame is 1 more number per key that
-//! any engine plays. Each scale is a float16 value (UsdSkel's half3 joint scales hold it
-//! exactly, so USD and glTF play the same rig), and most bones keep exactly 1 in every
-//! frame, so the writers give only the others a scale track.
+//! the joint's full matrix. A joint's scale acts along the joint's own axes, so with the
+//! bone's axes as its bind orientation a per-axis scale per frame is exactly a stretch
+//! along them: the 3 numbers of the scale key glTF stores for a uniform scale too. Each
+//! scale is a float16 value (UsdSkel's half3 joint scales hold it exactly, so USD and glTF
+//! play the same rig); bones whose stretch gains too little keep exactly 1 in every frame,
+//! and the writers give only the others a scale track.
 //!
-//! Shapes: frames [T, N], world [T, K] (i = vertex, t = frame, k = bone).
+//! Shapes: frames [T, N], world [T, K], axes [K] (i = vertex, t = frame, k = bone).
 
 use super::{transforms, weights, Sequence, SolverConfig};
 use crate::math::Rigid;
+use glam::{DMat3, DVec3};
 use crate::skinning::Influences;
 
 /// What [`refine`] did: rounds run and Σ|v − v̂|² at their end.
@@ -23,13 +26,13 @@ pub struct Refined {
     pub err: f64,
 }
 
-/// Alternates scaled transform steps and weight steps (a weight step in one round of
+/// Alternates stretched transform steps (each bone along its `axes` [K]) and weight steps (a weight step in one round of
 /// every [`super::rest::ROUNDS_PER_WEIGHT_STEP`], from the first) on the bind pose `seq.rest`, at
 /// most `rounds` times, stopping where a round gains less than
 /// [`super::rest::rest_tolerance`] (relative) for `cfg.patience` rounds in a row, as the
 /// bind-pose rounds do. Each step minimises the error over its own unknowns (a rigid
-/// motion is a similarity of scale 1, so the first round starts from the rigid rig's
-/// error), so the error never rises. `influences` and `world` end at the best rig; `err`
+/// motion is a stretch of 1, so the first round starts from the rigid rig's error), so the
+/// error never rises. `influences` and `world` end at the best rig; `err`
 /// is the error they start at. An exact fit is left as it is.
 #[allow(clippy::too_many_arguments)]
 pub fn refine(
@@ -38,6 +41,7 @@ pub fn refine(
     influences: &mut Vec<Influences>,
     world: &mut Vec<Rigid>,
     k: usize,
+    axes: &[DMat3],
     err: f64,
     rounds: usize,
     diag: f64,
@@ -47,12 +51,12 @@ pub fn refine(
     let (mut inf, mut wor) = (influences.clone(), world.clone());
     let e_rms = |err: f64| crate::metrics::e_rms_from_sum(err, seq.vertices, seq.frame_count, diag);
     let mut stalls = super::rest::Stalls::new(cfg, seq);
-    let all_bones = vec![true; k];
+    let stretch: Vec<Option<DMat3>> = axes.iter().map(|&u| Some(u)).collect();
     while best.rounds < rounds && e_rms(best.err) > super::EXACT_E_RMS {
         if best.rounds.is_multiple_of(super::rest::ROUNDS_PER_WEIGHT_STEP) {
             weights::update(seq, &wor, k, cfg, &mut inf);
         }
-        let e = transforms::update_scaled(seq, &inf, &mut wor, k, &all_bones);
+        let e = transforms::update_scaled(seq, &inf, &mut wor, k, &stretch);
         best.rounds += 1;
         let gained = best.err - e;
         if e < best.err {
@@ -89,38 +93,41 @@ pub fn track_share(vertices: usize, frames: usize, bones: usize) -> f64 {
 
 /// Sets to 1 the scales of bones whose scale track lowers Σ|v − v̂|² by less than
 /// [`SCALE_GAIN_PER_SHARE`] × [`track_share`] of `err` (each bone with the others held,
-/// its translation refitted for scale 1), and returns the error after (summed again over
-/// the vertices where a track was dropped, as the bones' supports overlap). A track costs
-/// 12 bytes a frame in the file whatever it gains: on sydney_md2, whose error is mostly its
-/// 8-bit vertex noise, every one of 48 bones took a scale for 0.970× the E_RMS and 1.38×
-/// the .glb. With the weights and the other bones fixed, a bone's error is a
-/// parabola in its scale with curvature `spread` = Σ_i w_i² |p_i − p̄|² (p̄ the
-/// w²-weighted centroid, the same in every frame), least at the fitted s_t, so scale 1
-/// costs exactly `spread` · Σ_t (s_t − 1)², and the best rigid motion keeps the rotation
-/// and moves the translation by (s_t − 1)·R·p̄.
-pub fn drop_small_scales(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, err: f64) -> f64 {
+/// its rotation kept and its translation refitted for no stretch), and returns the error
+/// after (summed again over the vertices where a track was dropped, as the bones'
+/// supports overlap). A track costs 12 bytes a frame in the file whatever it gains: on
+/// sydney_md2, whose error is mostly its 8-bit vertex noise, every one of 48 bones took a
+/// uniform scale for 0.970× the E_RMS and 1.38× the .glb. With the weights, the rotation
+/// and the other bones fixed, a bone's error is one parabola per axis j with curvature
+/// d_j = Σ_i w_i² (u_j·(p_i − p̄))² (p̄ the w²-weighted centroid, the same in every
+/// frame), least at the fitted s_tj, so no stretch costs Σ_t Σ_j d_j (s_tj − 1)² (to the
+/// float16 rounding of s_tj),
+/// and the translation for it moves by (L_t − R_t)·p̄. Refitting the rotation too could
+/// only lower that cost, so a kept track may gain a little less than the rule asks.
+pub fn drop_small_scales(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, axes: &[DMat3], err: f64) -> f64 {
     let frames = seq.frame_count;
     let share = SCALE_GAIN_PER_SHARE * track_share(seq.vertices, frames, k);
     let support = transforms::supports(influences, k);
     let mut dropped = false;
     for (b, sup) in support.iter().enumerate() {
-        let Some((centroid, spread)) = transforms::SupportMoments::new(seq.rest, sup).centroid_and_spread() else {
+        let Some((centroid, curvature)) = transforms::SupportMoments::new(seq.rest, sup).axis_spreads(&axes[b]) else {
             continue;
         };
-        let scales: Vec<f64> = (0..frames)
-            .map(|t| crate::math::round_to_f16(world[t * k + b].uniform_scale()))
+        let scales: Vec<DVec3> = (0..frames)
+            .map(|t| DVec3::from_array(world[t * k + b].axis_scales(&axes[b]).to_array().map(crate::math::round_to_f16)))
             .collect();
-        if scales.iter().all(|&s| s == 1.0) {
+        if scales.iter().all(|&s| s == DVec3::ONE) {
             continue;
         }
-        let cost: f64 = spread * scales.iter().map(|s| (s - 1.0) * (s - 1.0)).sum::<f64>();
+        let cost: f64 = scales.iter().map(|s| ((*s - DVec3::ONE) * (*s - DVec3::ONE)).dot(curvature)).sum();
         if cost >= share * err {
             continue;
         }
-        for (t, &s) in scales.iter().enumerate() {
+        for (t, s) in scales.iter().enumerate() {
             let m = &mut world[t * k + b];
-            let rot = m.rot * (1.0 / s);
-            *m = Rigid::new(rot, m.trans + (s - 1.0) * (rot * centroid));
+            let unstretch = axes[b] * DMat3::from_diagonal(DVec3::ONE / *s) * axes[b].transpose();
+            let rot = m.rot * unstretch;
+            *m = Rigid::new(rot, m.trans + (m.rot - rot) * centroid);
         }
         dropped = true;
     }

@@ -299,10 +299,12 @@ fn quantize_rig_drops_bones_whose_weights_all_round_to_zero() {
             inf.weights[slot] = 1e-7;
         }
     }
-    let with_faint = Rig {
+    let mut with_faint = Rig {
         rest: rig.rest.clone(),
         ..Rig::from_world_tracks(bones, influences, rig.root.clone(), &world)
     };
+    // The faint bone is rigid; the others keep their stretch axes.
+    with_faint.set_axes(rig.axes.iter().copied().chain([glam::DMat3::IDENTITY]).collect());
     let quantized = quantize_rig(&seq, with_faint, 65535, 2);
     assert_eq!(quantized.bone_count(), k, "the faint bone is gone");
     assert_eq!(quantized.used_bones(), k);
@@ -1119,15 +1121,15 @@ fn the_scale_rounds_fit_a_breathing_ball_with_one_scaled_bone() {
     assert!(report.scale_e_rms < 0.1, "scaled E_RMS {}", report.scale_e_rms);
     assert!(report.scale_iterations > 0);
     assert_eq!((rig.scaled_bones(), report.scaled_bones), (1, 1));
-    // The bone's scale is the ball's, relative to the bind pose the rig was fitted to.
+    // The bone's scale is the ball's along every axis, relative to the bind pose the rig
+    // was fitted to.
     let ratio = rig.bone_scale(0, 0);
     for (t, s) in scales.iter().enumerate() {
-        let want = crate::math::round_to_f16(s / scales[0] * ratio);
-        assert!(
-            (rig.bone_scale(t, 0) - want).abs() <= 2e-3 * want,
-            "frame {t}: {} vs {want}",
-            rig.bone_scale(t, 0)
-        );
+        for axis in 0..3 {
+            let want = crate::math::round_to_f16(s / scales[0] * ratio[axis]);
+            let got = rig.bone_scale(t, 0)[axis];
+            assert!((got - want).abs() <= 2e-3 * want, "frame {t}, axis {axis}: {got} vs {want}");
+        }
     }
     assert!((rig_e_rms(&seq, &rig) - report.scale_e_rms).abs() < 1e-6);
     // Without the rounds the bone stays rigid, and the solve is the same up to them.
@@ -1167,4 +1169,58 @@ fn a_scale_track_that_gains_less_than_its_share_is_dropped() {
         report.scale_e_rms,
         report.rest_e_rms
     );
+}
+
+#[test]
+fn the_stretch_rounds_follow_a_ball_that_stretches_along_a_tilted_axis() {
+    // A ball stretched by s_t along d and squashed by 1/√s_t across it (its volume kept):
+    // no rigid motion and no uniform scale follows it, a stretch along axes that hold d does.
+    let d = DVec3::new(1.0, 2.0, 2.0) / 3.0;
+    let centre = DVec3::new(1.0, 0.5, -0.25);
+    let frames = 12;
+    let mut rest = Vec::new();
+    for a in 0..12 {
+        for b in 1..8 {
+            let (theta, phi) = (a as f64 * std::f64::consts::TAU / 12.0, b as f64 * std::f64::consts::PI / 8.0);
+            rest.push(DVec3::new(phi.sin() * theta.cos(), phi.cos(), phi.sin() * theta.sin()) * 2.0 + centre);
+        }
+    }
+    let stretch: Vec<f64> = (0..frames).map(|t| 1.0 + 0.3 * (t as f64 * 0.7).sin()).collect();
+    let mut out = Vec::new();
+    for &s in &stretch {
+        for p in &rest {
+            let x = *p - centre;
+            let along = x.dot(d) * d;
+            let v = centre + along * s + (x - along) / s.sqrt();
+            out.push([v.x as f32, v.y as f32, v.z as f32]);
+        }
+    }
+    let seq = Sequence::new(&rest, &out).unwrap();
+    let cfg = SolverConfig {
+        bones: 1,
+        // The rigid bind-pose rounds would move the bind pose off an affine image of the
+        // ball (E_RMS 0.70 after them, against 0.04 here), and no stretch then fits exactly.
+        rest_iterations: Iterations::Fixed(0),
+        ..Default::default()
+    };
+    let (rig, report) = solve(&seq, &cfg, &mut quiet).unwrap();
+    assert!(report.rest_e_rms > 10.0, "rigid E_RMS {}", report.rest_e_rms);
+    assert!(report.scale_e_rms < 0.1, "stretched E_RMS {}", report.scale_e_rms);
+    assert_eq!(rig.scaled_bones(), 1);
+    assert!((rig_e_rms(&seq, &rig) - report.scale_e_rms).abs() < 1e-6);
+    // One of the bone's axes is d; the stretch along it follows s_t, across it 1/√s_t,
+    // relative to frame 0 (the bind pose the rounds before found is the ball at some scale).
+    let u = rig.axes[0];
+    assert!((u.transpose() * u - glam::DMat3::IDENTITY).abs_diff_eq(glam::DMat3::ZERO, 1e-9) && u.determinant() > 0.0);
+    let cols = [u.x_axis, u.y_axis, u.z_axis];
+    let along = (0..3).max_by(|&a, &b| cols[a].dot(d).abs().total_cmp(&cols[b].dot(d).abs())).unwrap();
+    assert!(cols[along].dot(d).abs() > 0.999, "no axis along d: {u:?}");
+    let first = rig.bone_scale(0, 0);
+    for (t, &s) in stretch.iter().enumerate() {
+        let got = rig.bone_scale(t, 0) / first;
+        for axis in 0..3 {
+            let want = if axis == along { s / stretch[0] } else { (stretch[0] / s).sqrt() };
+            assert!((got[axis] - want).abs() <= 3e-3 * want, "frame {t}, axis {axis}: {} vs {want}", got[axis]);
+        }
+    }
 }

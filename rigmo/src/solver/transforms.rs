@@ -73,6 +73,15 @@ impl SupportMoments {
         Some((centroid, (self.pp - self.w2 * centroid.length_squared()).max(0.0)))
     }
 
+    /// The centroid p̄ (as [`SupportMoments::centroid_and_spread`]) and the spread along
+    /// each of the orthonormal `axes` (columns): d_j = Σ w² (u_j·(p − p̄))².
+    pub(super) fn axis_spreads(&self, axes: &DMat3) -> Option<(DVec3, DVec3)> {
+        let (centroid, _) = self.centroid_and_spread()?;
+        let cov = self.ppt - DMat3::from_cols(centroid * centroid.x, centroid * centroid.y, centroid * centroid.z) * self.w2;
+        let d = [axes.x_axis, axes.y_axis, axes.z_axis].map(|u| u.dot(cov * u).max(0.0));
+        Some((centroid, DVec3::from_array(d)))
+    }
+
     /// The Procrustes sums of the residual step over the support: vertex i wants
     /// `w_i (R p_i + t) = q_i` with q_i = r_i + w_i·old(p_i), i.e. a pair of weight w_i² and
     /// target q_i / w_i. The `old` part comes from the moments, so only Σ w r and Σ w p rᵀ
@@ -203,25 +212,112 @@ pub fn update(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k:
     step(seq, influences, world, k, None)
 }
 
-/// The smallest and largest uniform scale [`update_scaled`] gives a bone. A bone's scale
-/// stands in for what its rigid motion and blends cannot follow (a bulge, a squash);
-/// fitted freely from v0.20.0's rigs of fox_run, morphsphere and a soft body, the scales
-/// stayed within 0.89..1.15 (session 35), so this only keeps a bone whose support nearly
-/// vanishes from collapsing or exploding.
+/// The smallest and largest stretch [`update_scaled`] gives a bone along an axis. A
+/// bone's stretch stands in for what its rigid motion and blends cannot follow (a bulge, a
+/// squash); fitted freely as a uniform scale from v0.20.0's rigs of fox_run, morphsphere
+/// and a soft body, the scales stayed within 0.89..1.15 (session 35), so this only keeps a
+/// bone whose support nearly vanishes along an axis from collapsing or exploding.
 pub const SCALE_RANGE: (f64, f64) = (0.5, 2.0);
 
-/// As [`update`], but each bone's motion is the best similarity (rotation, translation
-/// and uniform scale, Umeyama's closed form) rather than the best rigid motion, its scale
-/// rounded to the nearest float16 value within [`SCALE_RANGE`] (the value USD's half3
-/// joint scales hold exactly) and its translation solved for that scale. The error is a
-/// parabola in the scale and the rotation does not depend on it, so the nearest float16
-/// scale to the optimum is the best of them: a bone's update never raises the error.
-/// Only the bones `may_scale` [K] marks get a scale; the others stay rigid.
-pub fn update_scaled(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, may_scale: &[bool]) -> f64 {
-    step(seq, influences, world, k, Some(may_scale))
+/// Rotation and stretch steps per bone update in [`update_scaled`]
+/// ([`crate::math::ProcrustesSums::solve_stretched`]). Each update starts from the bone's
+/// last motion, so the alternation goes on across sweeps and rounds; more per update
+/// only front-loads it.
+pub const STRETCH_ALTERNATIONS: usize = 2;
+
+/// As [`update`], but a bone with axes in `stretch` [K] moves by the best stretched
+/// motion R·U·S·Uᵀ p + t for its fixed orthonormal axes U (S diagonal, each entry the
+/// float16 value USD's half3 joint scales hold exactly, within [`SCALE_RANGE`]); the
+/// others stay rigid. Each update is exact for its rotation and for its stretch in turn,
+/// from the bone's last motion, so it never raises the error.
+pub fn update_scaled(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, stretch: &[Option<DMat3>]) -> f64 {
+    step(seq, influences, world, k, Some(stretch))
 }
 
-fn step(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, may_scale: Option<&[bool]>) -> f64 {
+/// [K] stretch axes for [`update_scaled`]: for each bone, the orthonormal axes (columns,
+/// determinant +1) along which the best affine motions of its support stretch most over
+/// the frames. Per frame, the affine map A that best moves the bone's support onto what the
+/// other bones leave unexplained (the transform step's own target) is split into a
+/// rotation and its symmetric stretch P = (AᵀA)^½; the axes are the eigenvectors of
+/// Σ_t (P_t − I)², the directions in which the bone's stretch departs most from none.
+/// Thin supports (a patch of surface) leave the normal direction nearly free, so A is
+/// fitted with a small pull (1e-6 of the spread) towards no stretch there. A bone that
+/// stretches nowhere, or has no support, gets the identity.
+pub fn stretch_axes(seq: &Sequence, influences: &[Influences], world: &[Rigid], k: usize) -> Vec<DMat3> {
+    let support = supports(influences, k);
+    let moments: Vec<SupportMoments> = support.iter().map(|sup| SupportMoments::new(seq.rest, sup)).collect();
+    // Σ_b a x xᵀ about the centroid, regularised, and its inverse: frame-independent.
+    let inverses: Vec<Option<DMat3>> = moments
+        .iter()
+        .map(|m| {
+            let (centroid, spread) = m.centroid_and_spread()?;
+            let cov = m.ppt - DMat3::from_cols(centroid * centroid.x, centroid * centroid.y, centroid * centroid.z) * m.w2;
+            (spread > 0.0).then(|| (cov + DMat3::from_diagonal(DVec3::splat(1e-6 * spread))).inverse())
+        })
+        .collect();
+    let per_frame: Vec<Vec<DMat3>> = world
+        .par_chunks(k)
+        .enumerate()
+        .map(|(t, frame)| {
+            let mut sums = vec![ProcrustesSums::default(); k];
+            for (i, inf) in influences.iter().enumerate() {
+                let p = seq.rest[i];
+                let mut recon = DVec3::ZERO;
+                for (b, w) in inf.iter() {
+                    recon += w * frame[b as usize].apply(p);
+                }
+                let r = seq.pos(t, i) - recon;
+                for (b, w) in inf.iter() {
+                    if w > 0.0 {
+                        sums[b as usize].add(w * w, p, frame[b as usize].apply(p) + r / w);
+                    }
+                }
+            }
+            sums.iter()
+                .zip(&inverses)
+                .map(|(s, inv)| match inv {
+                    Some(inv) if s.weight > 0.0 => {
+                        let (pbar, ybar) = (s.sum_p / s.weight, s.sum_y / s.weight);
+                        // C = Σ a y xᵀ (x, y about their centroids): column c is Σ a x_c y.
+                        let cols = [0, 1, 2].map(|c| {
+                            DVec3::new(
+                                s.sum_pyt[c][0] - s.weight * pbar[c] * ybar.x,
+                                s.sum_pyt[c][1] - s.weight * pbar[c] * ybar.y,
+                                s.sum_pyt[c][2] - s.weight * pbar[c] * ybar.z,
+                            )
+                        });
+                        let affine = DMat3::from_cols(cols[0], cols[1], cols[2]) * *inv;
+                        let gram = affine.transpose() * affine;
+                        let (values, vectors) = crate::math::symmetric_eigen(gram.transpose().to_cols_array_2d());
+                        let v = DMat3::from_cols_array_2d(&vectors).transpose();
+                        let root = DMat3::from_diagonal(DVec3::from_array(values.map(|x| x.max(0.0).sqrt())));
+                        let excess = v * root * v.transpose() - DMat3::IDENTITY;
+                        excess * excess
+                    }
+                    _ => DMat3::ZERO,
+                })
+                .collect()
+        })
+        .collect();
+    (0..k)
+        .map(|b| {
+            // Summed in frame order, so the axes do not depend on the thread count.
+            let total = per_frame.iter().fold(DMat3::ZERO, |acc, f| acc + f[b]);
+            if !(total.to_cols_array().iter().map(|v| v.abs()).sum::<f64>() > 0.0) {
+                return DMat3::IDENTITY;
+            }
+            let (_, vectors) = crate::math::symmetric_eigen(total.transpose().to_cols_array_2d());
+            let u = DMat3::from_cols_array_2d(&vectors).transpose();
+            if u.determinant() < 0.0 {
+                DMat3::from_cols(u.x_axis, u.y_axis, -u.z_axis)
+            } else {
+                u
+            }
+        })
+        .collect()
+}
+
+fn step(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, stretch: Option<&[Option<DMat3>]>) -> f64 {
     let support = supports(influences, k);
     let moments: Vec<SupportMoments> = support.iter().map(|sup| SupportMoments::new(seq.rest, sup)).collect();
     let pairs = OverlapMoments::new(seq.rest, influences, &support);
@@ -268,12 +364,13 @@ fn step(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize
                         }
                     }
                     let sums = moments[b].sums(&old, wr, &wprt);
-                    let Some(mut new) = sums.solve(&old.rot) else {
+                    let new = match stretch.and_then(|s| s[b].as_ref()) {
+                        Some(axes) => sums.solve_stretched(&moments[b].ppt, axes, &old, SCALE_RANGE, STRETCH_ALTERNATIONS),
+                        None => sums.solve(&old.rot),
+                    };
+                    let Some(new) = new else {
                         continue;
                     };
-                    if may_scale.is_some_and(|m| m[b]) {
-                        new = with_scale(&sums, new, &old);
-                    }
                     let delta = Rigid {
                         rot: new.rot - old.rot,
                         trans: new.trans - old.trans,
@@ -304,20 +401,6 @@ fn step(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize
         )
         .collect();
     errors.iter().sum()
-}
-
-/// `rigid` (the best rigid motion for `sums`) with the best float16 uniform scale in
-/// [`SCALE_RANGE`]; where the points have no spread, `old`'s scale is kept.
-fn with_scale(sums: &crate::math::ProcrustesSums, rigid: Rigid, old: &Rigid) -> Rigid {
-    // The degenerate solve returns the prior, which may carry the old scale.
-    let rot = DMat3::from_quat(rigid.quat());
-    let s = match sums.fit_scale(&rot) {
-        Some(s) => crate::math::round_to_f16(s.clamp(SCALE_RANGE.0, SCALE_RANGE.1)),
-        None => crate::math::round_to_f16(old.uniform_scale()),
-    };
-    let (pbar, ybar) = (sums.sum_p / sums.weight, sums.sum_y / sums.weight);
-    let rot = rot * s;
-    Rigid::new(rot, ybar - rot * pbar)
 }
 
 /// Σ_i |v_ti − v̂_ti|² of one frame under its bone motions.
