@@ -107,7 +107,9 @@ fn run_case(name: &str) -> anyhow::Result<()> {
     );
     assert!(q.len() < glb.len(), "{name}: quantised file is not smaller");
     // Blender's importer drops any scale in an inverse bind matrix (its edit bones have
-    // none), so the dequantisation must not be there: every one is a pure translation.
+    // none), so the dequantisation must not be there: every one is a rotation (the
+    // transpose of the bone's stretch axes, the identity for the root and a rigid bone)
+    // and a translation.
     let g = gltf::Gltf::from_slice_without_validation(&q)?;
     let buffers = gltf::import_buffers(&g.document, None, g.blob.clone())?;
     let skin = g.document.skins().next().expect("a skin");
@@ -117,10 +119,15 @@ fn run_case(name: &str) -> anyhow::Result<()> {
         .expect("inverse bind matrices")
         .collect();
     for (j, m) in ibms.iter().enumerate() {
-        for (c, col) in m.iter().take(3).enumerate() {
-            for (r, v) in col.iter().enumerate() {
-                let want = if r == c { 1.0 } else { 0.0 };
-                assert_eq!(*v, want, "{name}: joint {j}'s inverse bind matrix has [{c}][{r}] = {v}");
+        let axes = if j == 0 { glam::DMat3::IDENTITY } else { c.rig.axes[j - 1] };
+        for (col, m_col) in m.iter().take(3).enumerate() {
+            for (row, v) in m_col.iter().take(3).enumerate() {
+                // Column `col` of Uᵀ is row `col` of U.
+                let want = axes.col(row)[col];
+                assert!(
+                    (*v as f64 - want).abs() < 1e-6,
+                    "{name}: joint {j}'s inverse bind matrix has [{col}][{row}] = {v}, not {want}"
+                );
             }
         }
     }
@@ -405,9 +412,9 @@ fn the_tracks_share_one_view_and_nodes_carry_float32_digits() -> anyhow::Result<
         let accessor = |i: &serde_json::Value| &doc["accessors"][i.as_u64().unwrap() as usize];
         let samplers = doc["animations"][0]["samplers"].as_array().unwrap();
         // A translation and a rotation track per joint, and a scale track for each bone the
-        // scale rounds gave a scale other than 1, whose keys are that float16 scale (times
-        // the quantised positions' size, which a quantised file's bone nodes carry), its
-        // node's own scale the first key.
+        // stretch rounds gave a scale other than 1, whose keys are its float16 stretch along
+        // its axes (times the quantised positions' size, which a quantised file's bone nodes
+        // carry), its node's own scale the first key.
         let scaled = done.rig.scaled_bones();
         assert!(scaled > 0, "the flag's bones all stayed rigid");
         assert_eq!(samplers.len(), 2 * (done.rig.bone_count() + 1) + scaled);
@@ -425,11 +432,13 @@ fn the_tracks_share_one_view_and_nodes_carry_float32_digits() -> anyhow::Result<
                 (Some("VEC3"), Some(done.rig.frame_count() as u64))
             );
             let s = done.rig.bone_scale(0, j);
-            assert_eq!(s, rigmo::math::round_to_f16(s));
-            if !quantize {
-                // A node whose first key is 1 leaves its scale out, glTF's default.
-                let own = doc["nodes"][j + 2]["scale"][0].as_f64().unwrap_or(1.0);
-                assert_eq!(own as f32, s as f32, "bone {j}");
+            for axis in 0..3 {
+                assert_eq!(s[axis], rigmo::math::round_to_f16(s[axis]));
+                if !quantize {
+                    // A node whose first key is 1 leaves its scale out, glTF's default.
+                    let own = doc["nodes"][j + 2]["scale"][axis].as_f64().unwrap_or(1.0);
+                    assert_eq!(own as f32, s[axis] as f32, "bone {j}");
+                }
             }
         }
         assert_eq!(scale_tracks, scaled);

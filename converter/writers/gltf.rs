@@ -468,7 +468,9 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
         }));
         // A node's own scale is its first key too (the quantised positions' size alone for a
         // rigid bone of a quantised file).
-        let first_scale = scale_tracks[j + 1].as_ref().map_or([node_scale; 3], |keys| [keys[0], keys[1], keys[2]]);
+        let first_scale = scale_tracks[j + 1]
+            .as_ref()
+            .map_or([node_scale; 3], |keys| [keys[0], keys[1], keys[2]]);
         if first_scale != [1.0; 3] {
             nodes[j + 2]["scale"] = f32_array(&first_scale);
         }

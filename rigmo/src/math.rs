@@ -750,7 +750,10 @@ mod tests {
         let u = some_axes();
         // float16 values, so the fit can be exact.
         let scales = DVec3::new(0.8125, 1.25, 1.0625);
-        let truth = Rigid::new(DMat3::from_quat(q) * u * DMat3::from_diagonal(scales) * u.transpose(), DVec3::new(1.0, 2.0, 3.0));
+        let truth = Rigid::new(
+            DMat3::from_quat(q) * u * DMat3::from_diagonal(scales) * u.transpose(),
+            DVec3::new(1.0, 2.0, 3.0),
+        );
         let mut sums = ProcrustesSums::default();
         let mut ppt = DMat3::ZERO;
         for i in 0..20 {

@@ -16,8 +16,8 @@
 
 use super::{transforms, weights, Sequence, SolverConfig};
 use crate::math::Rigid;
-use glam::{DMat3, DVec3};
 use crate::skinning::Influences;
+use glam::{DMat3, DVec3};
 
 /// What [`refine`] did: rounds run and Σ|v − v̂|² at their end.
 #[derive(Clone, Copy, Debug, PartialEq)]

@@ -1213,14 +1213,20 @@ fn the_stretch_rounds_follow_a_ball_that_stretches_along_a_tilted_axis() {
     let u = rig.axes[0];
     assert!((u.transpose() * u - glam::DMat3::IDENTITY).abs_diff_eq(glam::DMat3::ZERO, 1e-9) && u.determinant() > 0.0);
     let cols = [u.x_axis, u.y_axis, u.z_axis];
-    let along = (0..3).max_by(|&a, &b| cols[a].dot(d).abs().total_cmp(&cols[b].dot(d).abs())).unwrap();
+    let along = (0..3)
+        .max_by(|&a, &b| cols[a].dot(d).abs().total_cmp(&cols[b].dot(d).abs()))
+        .unwrap();
     assert!(cols[along].dot(d).abs() > 0.999, "no axis along d: {u:?}");
     let first = rig.bone_scale(0, 0);
     for (t, &s) in stretch.iter().enumerate() {
         let got = rig.bone_scale(t, 0) / first;
         for axis in 0..3 {
             let want = if axis == along { s / stretch[0] } else { (stretch[0] / s).sqrt() };
-            assert!((got[axis] - want).abs() <= 3e-3 * want, "frame {t}, axis {axis}: {} vs {want}", got[axis]);
+            assert!(
+                (got[axis] - want).abs() <= 3e-3 * want,
+                "frame {t}, axis {axis}: {} vs {want}",
+                got[axis]
+            );
         }
     }
 }
