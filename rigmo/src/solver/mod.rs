@@ -75,11 +75,12 @@ pub struct SolverConfig {
     /// Largest factor by which each bind-pose round first carries the tracks along their
     /// last round's step ([`rest::refine`]); 0, the default, keeps the rounds plain.
     pub rest_extrapolation: f64,
-    /// Most scale rounds after the bind-pose rounds ([`scale::refine`]: each bone's motion
-    /// fitted as a similarity, rotation, translation and a float16 uniform scale, with a
-    /// weight step in one round of every [`rest::ROUNDS_PER_WEIGHT_STEP`]); `Auto` allows
-    /// as many as the bind-pose rounds ([`SolverConfig::scale_limit`]), and `Fixed(0)`
-    /// keeps every bone rigid (SE(3) tracks only, v0.20.0's rigs).
+    /// Most stretch rounds after the bind-pose rounds ([`scale::refine`]: each bone's
+    /// motion fitted as a rotation and translation after a stretch along three fixed axes
+    /// of its own, float16 values, with the bind pose moved on where the bind-pose rounds
+    /// may run and a weight step in one round of every [`rest::ROUNDS_PER_WEIGHT_STEP`]);
+    /// `Auto` allows as many as the bind-pose rounds ([`SolverConfig::scale_limit`]), and
+    /// `Fixed(0)` keeps every bone rigid (SE(3) tracks only, v0.20.0's rigs).
     pub scale_iterations: Iterations,
     /// Whole solves with seeds `seed`, `seed + 1`, ... ([`best_of_tries`]); the rig that
     /// ends at the lowest error is kept. Rigs of different seeds differ by chance, so more
@@ -445,14 +446,15 @@ pub struct SolveReport {
     pub e_rms_history: Vec<f64>,
     /// Rounds of the bind-pose refinement after the alternation ([`rest::refine`]), the
     /// E_RMS they ended at, and the farthest any bind position moved from the first
-    /// frame, as a fraction of its bounding-box diagonal; `rest_limit` is the bound the
-    /// rounds were held to ([`SolverConfig::rest_limit`]).
+    /// frame by the end of the solve (the stretch rounds move it on), as a fraction of its
+    /// bounding-box diagonal; `rest_limit` is the bound the rounds were held to
+    /// ([`SolverConfig::rest_limit`]).
     pub rest_iterations: usize,
     pub rest_limit: usize,
     pub rest_e_rms: f64,
     pub rest_moved: f64,
-    /// Rounds of the scale refinement after the bind-pose rounds ([`scale::refine`]), the
-    /// bound they were held to ([`SolverConfig::scale_limit`]), the E_RMS they ended at
+    /// Rounds of the stretch refinement after the bind-pose rounds ([`scale::refine`]),
+    /// the bound they were held to ([`SolverConfig::scale_limit`]), the E_RMS they ended at
     /// (the solve's last; `rest_e_rms` when none ran), and how many bones' tracks carry a
     /// scale other than 1 in some frame.
     pub scale_iterations: usize,
@@ -921,55 +923,50 @@ fn finish(
     );
     report.rest_iterations = refined.rounds;
     report.rest_e_rms = crate::metrics::e_rms_from_sum(refined.err, seq.vertices, seq.frame_count, diag);
-    let moved = refined
-        .rest
-        .iter()
-        .zip(seq.rest)
-        .map(|(a, b)| (*a - *b).length())
-        .fold(0.0, f64::max);
-    report.rest_moved = if diag > 0.0 { moved / diag } else { 0.0 };
     let scale_rounds = if no_iterations {
         0
     } else {
         cfg.scale_limit(report.iteration_limit)
     };
     report.scale_limit = scale_rounds;
-    let bind = Sequence {
-        rest: &refined.rest,
-        ..*seq
-    };
+    let mut bind_rest = refined.rest;
     let axes = if scale_rounds > 0 {
-        transforms::stretch_axes(&bind, &state.influences, &state.world, state.k)
+        transforms::stretch_axes(&Sequence { rest: &bind_rest, ..*seq }, &state.influences, &state.world, state.k)
     } else {
         vec![glam::DMat3::IDENTITY; state.k]
     };
     let scaled = scale::refine(
-        &bind,
+        seq,
+        &mut bind_rest,
         cfg,
         &mut state.influences,
         &mut state.world,
         state.k,
         &axes,
+        rounds > 0,
         refined.err,
         scale_rounds,
         diag,
         progress,
     );
     report.scale_iterations = scaled.rounds;
+    let bind = Sequence { rest: &bind_rest, ..*seq };
     let err = scale::drop_small_scales(&bind, &state.influences, &mut state.world, state.k, &axes, scaled.err);
     report.scale_e_rms = crate::metrics::e_rms_from_sum(err, seq.vertices, seq.frame_count, diag);
+    let moved = bind_rest.iter().zip(seq.rest).map(|(a, b)| (*a - *b).length()).fold(0.0, f64::max);
+    report.rest_moved = if diag > 0.0 { moved / diag } else { 0.0 };
     let (influences, world, kept) = prune(state.influences, state.world, state.k, seq.frame_count);
     let kept_axes = kept.iter().map(|&b| axes[b]).collect();
     let kept = kept.len();
     report.bones_used = kept;
     report.bones_pruned = k_req - kept.min(k_req);
-    let bones = fit_gaussians(&refined.rest, &influences, kept, diag);
+    let bones = fit_gaussians(&bind_rest, &influences, kept, diag);
     let root = root_track(seq);
     let mut rig = Rig::from_world_tracks(bones, influences, root, &world);
     rig.set_axes(kept_axes);
     report.scaled_bones = rig.scaled_bones();
-    if refined.rounds > 0 {
-        rig.rest = Some(refined.rest);
+    if refined.rounds > 0 || bind_rest.as_slice() != seq.rest {
+        rig.rest = Some(bind_rest);
     }
     (rig, report)
 }

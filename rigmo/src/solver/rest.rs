@@ -31,7 +31,8 @@ const PROXIMAL: f64 = 1e-9;
 ///
 /// For vertex i with weights w_j, frame t reconstructs `A_t p + b_t` with
 /// `A_t = Σ_j w_j R_tj` and `b_t = Σ_j w_j t_tj`; the minimiser of Σ_t |A_t p + b_t − v_t|²
-/// solves `(Σ_t A_tᵀA_t) p = Σ_t A_tᵀ(v_t − b_t)`. The sums over frames of the pair
+/// solves `(Σ_t A_tᵀA_t) p = Σ_t A_tᵀ(v_t − b_t)`, for any linear parts R_tj (the stretch
+/// rounds' stretched motions too, [`super::scale::refine`]). The sums over frames of the pair
 /// products come from [`PairMoments`] (K²·T once), so only `Σ_t R_tjᵀ v_t` is per vertex.
 /// A tiny proximal term keeps the step a descent where the matrix is near singular.
 pub fn update(seq: &Sequence, influences: &[Influences], world: &[Rigid], k: usize) -> Vec<DVec3> {

@@ -26,22 +26,28 @@ pub struct Refined {
     pub err: f64,
 }
 
-/// Alternates stretched transform steps (each bone along its `axes` [K]) and weight steps (a weight step in one round of
-/// every [`super::rest::ROUNDS_PER_WEIGHT_STEP`], from the first) on the bind pose `seq.rest`, at
+/// Alternates bind-pose steps (where `move_rest`), stretched transform steps (each bone
+/// along its `axes` [K]) and weight steps (in one round of every
+/// [`super::rest::ROUNDS_PER_WEIGHT_STEP`], from the first), from the bind pose `rest`, at
 /// most `rounds` times, stopping where a round gains less than
 /// [`super::rest::rest_tolerance`] (relative) for `cfg.patience` rounds in a row, as the
 /// bind-pose rounds do. Each step minimises the error over its own unknowns (a rigid
-/// motion is a stretch of 1, so the first round starts from the rigid rig's error), so the
-/// error never rises. `influences` and `world` end at the best rig; `err`
-/// is the error they start at. An exact fit is left as it is.
+/// motion is a stretch of 1, so the first round starts from the rigid rig's error; the
+/// bind-pose step is the same least squares for any linear bone motion), so the error
+/// never rises. The bind pose the rigid rounds found suits rigid bones: moved on with the
+/// stretches, E_RMS fell a further 0.90× in geometric mean on five shared sequences for
+/// 1.35× the time (session 36). `rest`, `influences` and `world` end at the best rig;
+/// `err` is the error they start at. An exact fit is left as it is.
 #[allow(clippy::too_many_arguments)]
 pub fn refine(
     seq: &Sequence,
+    rest: &mut Vec<DVec3>,
     cfg: &SolverConfig,
     influences: &mut Vec<Influences>,
     world: &mut Vec<Rigid>,
     k: usize,
     axes: &[DMat3],
+    move_rest: bool,
     err: f64,
     rounds: usize,
     diag: f64,
@@ -52,17 +58,23 @@ pub fn refine(
     let e_rms = |err: f64| crate::metrics::e_rms_from_sum(err, seq.vertices, seq.frame_count, diag);
     let mut stalls = super::rest::Stalls::new(cfg, seq);
     let stretch: Vec<Option<DMat3>> = axes.iter().map(|&u| Some(u)).collect();
+    let mut now = rest.clone();
     while best.rounds < rounds && e_rms(best.err) > super::EXACT_E_RMS {
-        if best.rounds.is_multiple_of(super::rest::ROUNDS_PER_WEIGHT_STEP) {
-            weights::update(seq, &wor, k, cfg, &mut inf);
+        if move_rest {
+            now = super::rest::update(&Sequence { rest: &now, ..*seq }, &inf, &wor, k);
         }
-        let e = transforms::update_scaled(seq, &inf, &mut wor, k, &stretch);
+        let at = Sequence { rest: &now, ..*seq };
+        if best.rounds.is_multiple_of(super::rest::ROUNDS_PER_WEIGHT_STEP) {
+            weights::update(&at, &wor, k, cfg, &mut inf);
+        }
+        let e = transforms::update_scaled(&at, &inf, &mut wor, k, &stretch);
         best.rounds += 1;
         let gained = best.err - e;
         if e < best.err {
             best.err = e;
             influences.clone_from(&inf);
             world.clone_from(&wor);
+            rest.clone_from(&now);
         }
         progress(super::Progress::Scale {
             round: best.rounds,

@@ -221,8 +221,9 @@ pub const SCALE_RANGE: (f64, f64) = (0.5, 2.0);
 
 /// Rotation and stretch steps per bone update in [`update_scaled`]
 /// ([`crate::math::ProcrustesSums::solve_stretched`]). Each update starts from the bone's
-/// last motion, so the alternation goes on across sweeps and rounds; more per update
-/// only front-loads it.
+/// last motion, so the alternation goes on across sweeps and rounds: 1 gave the same
+/// E_RMS and time to within 1% on five shared sequences (session 36, `rigmo convert` at
+/// the defaults).
 pub const STRETCH_ALTERNATIONS: usize = 2;
 
 /// As [`update`], but a bone with axes in `stretch` [K] moves by the best stretched
