@@ -1198,8 +1198,7 @@ fn the_stretch_rounds_follow_a_ball_that_stretches_along_a_tilted_axis() {
     let seq = Sequence::new(&rest, &out).unwrap();
     let cfg = SolverConfig {
         bones: 1,
-        // The rigid bind-pose rounds would move the bind pose off an affine image of the
-        // ball (E_RMS 0.70 after them, against 0.04 here), and no stretch then fits exactly.
+        // First with the first frame as the bind pose, the ball itself.
         rest_iterations: Iterations::Fixed(0),
         ..Default::default()
     };
@@ -1207,6 +1206,21 @@ fn the_stretch_rounds_follow_a_ball_that_stretches_along_a_tilted_axis() {
     assert!(report.rest_e_rms > 10.0, "rigid E_RMS {}", report.rest_e_rms);
     assert!(report.scale_e_rms < 0.1, "stretched E_RMS {}", report.scale_e_rms);
     assert_eq!(rig.scaled_bones(), 1);
+    // Without bind-pose rounds the stretch rounds keep the first frame as the bind pose.
+    assert!(rig.rest.is_none() && report.rest_moved == 0.0);
+    let (_, with_rest) = solve(
+        &seq,
+        &SolverConfig {
+            rest_iterations: Iterations::Auto,
+            ..cfg
+        },
+        &mut quiet,
+    )
+    .unwrap();
+    // The rigid bind-pose rounds move the bind pose off an affine image of the ball; the
+    // stretch rounds move it on and fit again (held there, the stretch ended at 0.70).
+    assert!(with_rest.rest_iterations > 0 && with_rest.rest_e_rms > 10.0);
+    assert!(with_rest.scale_e_rms < 0.1, "with bind-pose rounds: {}", with_rest.scale_e_rms);
     assert!((rig_e_rms(&seq, &rig) - report.scale_e_rms).abs() < 1e-6);
     // One of the bone's axes is d; the stretch along it follows s_t, across it 1/√s_t,
     // relative to frame 0 (the bind pose the rounds before found is the ball at some scale).
