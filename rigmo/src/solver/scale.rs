@@ -113,9 +113,9 @@ pub fn track_share(vertices: usize, frames: usize, bones: usize) -> f64 {
 /// and the other bones fixed, a bone's error is one parabola per axis j with curvature
 /// d_j = Σ_i w_i² (u_j·(p_i − p̄))² (p̄ the w²-weighted centroid, the same in every
 /// frame), least at the fitted s_tj, so no stretch costs Σ_t Σ_j d_j (s_tj − 1)² (to the
-/// float16 rounding of s_tj),
-/// and the translation for it moves by (L_t − R_t)·p̄. Refitting the rotation too could
-/// only lower that cost, so a kept track may gain a little less than the rule asks.
+/// float16 rounding of s_tj), and the translation for it moves by (L_t − R_t)·p̄.
+/// Refitting the rotation too could only lower that cost, so a kept track may gain a
+/// little less than the rule asks.
 pub fn drop_small_scales(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, axes: &[DMat3], err: f64) -> f64 {
     let frames = seq.frame_count;
     let share = SCALE_GAIN_PER_SHARE * track_share(seq.vertices, frames, k);
