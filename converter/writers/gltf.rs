@@ -353,14 +353,16 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
         primitive["mode"] = json!(4);
     }
 
-    // Skin: joint 0 = root (bind = identity), joint k+1 = bone k bound at its Gaussian centre.
+    // Skin: joint 0 = root (bind = identity), joint k+1 = bone k bound at its Gaussian centre,
+    // oriented along its stretch axes U (the identity for a rigid bone).
     // Quantised positions need the dequantisation D = T(lo)·S(size) in every skinning
     // matrix. It goes into the bone nodes, not the inverse bind matrices: Blender's importer
     // drops any scale in those (edit bones have none), which moved the mesh by up to 2.5 in
     // E_RMS. With the bind at the centre in decoded units, c' = (c − lo) / size, the bone
-    // node is the unquantised one with a constant uniform scale: T_local·T(c)·S(size)·T(−c')
-    // = T_local·T(lo)·S(size). A uniform scale commutes with the rotation Blender puts
-    // between its bones and the nodes, so it stays a plain scale there.
+    // node is the unquantised one with a constant uniform scale:
+    // T_local·T(c)·R(U)·S(size)·R(Uᵀ)·T(−c') = T_local·T(lo)·S(size). A uniform scale
+    // commutes with the rotation Blender puts between its bones and the nodes, so it stays
+    // a plain scale there.
     let bind_center = |c: DVec3| match dequant {
         Some((lo, size)) => (c - lo) / size,
         None => c,
