@@ -1178,13 +1178,8 @@ fn the_stretch_rounds_follow_a_ball_that_stretches_along_a_tilted_axis() {
     let d = DVec3::new(1.0, 2.0, 2.0) / 3.0;
     let centre = DVec3::new(1.0, 0.5, -0.25);
     let frames = 12;
-    let mut rest = Vec::new();
-    for a in 0..12 {
-        for b in 1..8 {
-            let (theta, phi) = (a as f64 * std::f64::consts::TAU / 12.0, b as f64 * std::f64::consts::PI / 8.0);
-            rest.push(DVec3::new(phi.sin() * theta.cos(), phi.cos(), phi.sin() * theta.sin()) * 2.0 + centre);
-        }
-    }
+    // The breathing ball's rest pose, a sphere of radius 2 about `centre`.
+    let (rest, _, _) = breathing_ball(1, 0.0, 0.0);
     let stretch: Vec<f64> = (0..frames).map(|t| 1.0 + 0.3 * (t as f64 * 0.7).sin()).collect();
     let mut out = Vec::new();
     for &s in &stretch {

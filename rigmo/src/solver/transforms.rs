@@ -76,10 +76,18 @@ impl SupportMoments {
     /// The centroid p̄ (as [`SupportMoments::centroid_and_spread`]) and the spread along
     /// each of the orthonormal `axes` (columns): d_j = Σ w² (u_j·(p − p̄))².
     pub(super) fn axis_spreads(&self, axes: &DMat3) -> Option<(DVec3, DVec3)> {
-        let (centroid, _) = self.centroid_and_spread()?;
-        let cov = self.ppt - DMat3::from_cols(centroid * centroid.x, centroid * centroid.y, centroid * centroid.z) * self.w2;
+        let (centroid, cov, _) = self.centred()?;
         let d = [axes.x_axis, axes.y_axis, axes.z_axis].map(|u| u.dot(cov * u).max(0.0));
         Some((centroid, DVec3::from_array(d)))
+    }
+
+    /// The centroid p̄, the centred moment Σ w² (p − p̄)(p − p̄)ᵀ and the spread (its
+    /// trace, as [`SupportMoments::centroid_and_spread`]), or `None` for a support without
+    /// weight.
+    fn centred(&self) -> Option<(DVec3, DMat3, f64)> {
+        let (centroid, spread) = self.centroid_and_spread()?;
+        let cov = self.ppt - DMat3::from_cols(centroid * centroid.x, centroid * centroid.y, centroid * centroid.z) * self.w2;
+        Some((centroid, cov, spread))
     }
 
     /// The Procrustes sums of the residual step over the support: vertex i wants
@@ -251,8 +259,7 @@ pub fn stretch_axes(seq: &Sequence, influences: &[Influences], world: &[Rigid], 
     let inverses: Vec<Option<DMat3>> = moments
         .iter()
         .map(|m| {
-            let (centroid, spread) = m.centroid_and_spread()?;
-            let cov = m.ppt - DMat3::from_cols(centroid * centroid.x, centroid * centroid.y, centroid * centroid.z) * m.w2;
+            let (_, cov, spread) = m.centred()?;
             (spread > 0.0).then(|| (cov + DMat3::from_diagonal(DVec3::splat(1e-6 * spread))).inverse())
         })
         .collect();
