@@ -213,6 +213,9 @@ pub struct SettingsArgs {
     /// After the bind-pose rounds, rounds in which each bone's motion per frame may also stretch along three fixed axes of its own (found from the best affine fits of its vertices; the joint is bound along them, so the stretch is the joint's scale), fitted with the rotation and translation (float16 values, what USD's joint scales hold, kept within 0.5..2), the bind pose moved on as in the bind-pose rounds (unless --rest-iterations is 0), with a weight step in every second round, until a round gains less than the bind-pose rounds' level --patience times. A bulge, a squash or a swelling morph that rigid bones can only blend gets a stretch. A bone's scale track is kept only where it takes at least its share of the rig's numbers off the squared error (its T numbers against about 7 per vertex and 7 per bone and frame); the others, and bones that need none, keep exactly 1 and get no scale track in the file. On the 10 non-exact shared sequences E_RMS fell to 0.74× rigid bones' in geometric mean for 1.23× the .glb size, and four of them took 1.56× the time (README); a bound of a few hundred rounds keeps most of the gain for less time. 0 keeps every bone rigid (SE(3) tracks only, v0.20.0's rigs); auto allows as many rounds as the bind-pose rounds. [default: auto]
     #[arg(long, value_name = "N|auto")]
     pub scale_iterations: Option<rigmo::Iterations>,
+    /// Each stretch round first carries the stretched tracks up to this many times their last round's step further (rotation, stretch and each bone's weighted rest centroid), as --extrapolation does for the alternation; a round that ends worse is undone and the factor halved. The bind-pose step of these rounds charges for moving the bind pose off the first frame (an RMS move of 1% of the diagonal must take 10% off the error), so it stays near it where a move buys little. Against 0 on the 10 non-exact shared sequences: E_RMS 0.84× in geometric mean, 1.09× the time without that charge (README). 0 keeps the rounds plain. [default: 1]
+    #[arg(long, value_name = "FACTOR")]
+    pub scale_extrapolation: Option<f64>,
     /// Whole solves with seeds --seed, --seed + 1, ..., up to 64; the rig that ends at the lowest error is kept and the report's solver.seed names its seed. Each try costs a whole solve: over the 10 non-exact shared sequences, 4 tries lowered E_RMS to 0.93× of one in geometric mean for 4× the time. [default: 1]
     #[arg(long)]
     pub tries: Option<usize>,
@@ -272,6 +275,7 @@ impl SettingsArgs {
         take!(rest_iterations, s.solver.rest_iterations);
         take!(rest_extrapolation, s.solver.rest_extrapolation);
         take!(scale_iterations, s.solver.scale_iterations);
+        take!(scale_extrapolation, s.solver.scale_extrapolation);
         take!(tries, s.solver.tries);
         take!(formats, s.formats);
         if let Some(w) = self.weights {

@@ -155,6 +155,23 @@ pub fn extrapolate_rigid(last: &Rigid, now: &Rigid, alpha: f64, pivot: DVec3) ->
     Rigid::new(rot, to + (to - from) * alpha - rot * pivot)
 }
 
+/// As [`extrapolate_rigid`], for motions whose `rot` is R·U·S·Uᵀ: a rotation R after a
+/// stretch S along the orthonormal `axes` U (columns), as the stretch fit gives them. R
+/// steps as a rotation does there, each stretch along a straight line to the nearest
+/// float16 value within `range` (what the fit itself gives), and the image of `pivot`
+/// along a straight line.
+pub fn extrapolate_stretched(last: &Rigid, now: &Rigid, axes: &DMat3, alpha: f64, pivot: DVec3, range: (f64, f64)) -> Rigid {
+    let (from_scales, to_scales) = (last.axis_scales(axes), now.axis_scales(axes));
+    let rotation = |m: &Rigid, s: DVec3| Rigid::new(m.rot * *axes * DMat3::from_diagonal(DVec3::ONE / s) * axes.transpose(), m.trans);
+    let turned = extrapolate_rigid(&rotation(last, from_scales), &rotation(now, to_scales), alpha, pivot).rot;
+    let scales = (to_scales + (to_scales - from_scales) * alpha)
+        .to_array()
+        .map(|v| round_to_f16(v.clamp(range.0, range.1)));
+    let lin = turned * *axes * DMat3::from_diagonal(DVec3::from_array(scales)) * axes.transpose();
+    let (from, to) = (last.apply(pivot), now.apply(pivot));
+    Rigid::new(lin, to + (to - from) * alpha - lin * pivot)
+}
+
 /// Eigen-decomposition of a symmetric `n×n` matrix by cyclic Jacobi rotations.
 /// Returns eigenvalues in descending order and the matching eigenvectors as columns.
 pub fn symmetric_eigen<const D: usize>(mut a: [[f64; D]; D]) -> ([f64; D], [[f64; D]; D]) {

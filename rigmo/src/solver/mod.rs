@@ -82,6 +82,10 @@ pub struct SolverConfig {
     /// `Auto` allows as many as the bind-pose rounds ([`SolverConfig::scale_limit`]), and
     /// `Fixed(0)` keeps every bone rigid (SE(3) tracks only, v0.20.0's rigs).
     pub scale_iterations: Iterations,
+    /// Largest factor by which each stretch round first carries the stretched tracks
+    /// along their last round's step ([`scale::refine`], [`DEFAULT_SCALE_EXTRAPOLATION`]);
+    /// 0 keeps the rounds plain.
+    pub scale_extrapolation: f64,
     /// Whole solves with seeds `seed`, `seed + 1`, ... ([`best_of_tries`]); the rig that
     /// ends at the lowest error is kept. Rigs of different seeds differ by chance, so more
     /// tries buy a lower error for proportionally more time. The single-solve functions
@@ -112,6 +116,7 @@ impl Default for SolverConfig {
             rest_iterations: Iterations::Auto,
             rest_extrapolation: 0.0,
             scale_iterations: Iterations::Auto,
+            scale_extrapolation: DEFAULT_SCALE_EXTRAPOLATION,
             tries: 1,
         }
     }
@@ -1262,6 +1267,14 @@ pub const DEFAULT_BONES: usize = 48;
 /// sequences, 2 also 1.007× on the larger ones, in 1.28× the time.
 pub const DEFAULT_EXTRAPOLATION: f64 = 1.0;
 
+/// The default [`SolverConfig::scale_extrapolation`]. Against none, at the other defaults
+/// (session 37, `rigmo convert`, seed 0, with [`scale::DRIFT_COST`]): E_RMS 0.84× in
+/// geometric mean over the 10 non-exact shared sequences (fox_walk 0.61×, fox_run 0.68×,
+/// morphsphere 0.78×; the MD2 characters 0.98-0.99×) for 1.00-1.04× the .glb. Without the
+/// drift charge, a factor of 2 gave 0.884× of none's E_RMS on four of them and 1 gave
+/// 0.823× (same run), for 1.0× and 1.1× the time.
+pub const DEFAULT_SCALE_EXTRAPOLATION: f64 = 1.0;
+
 /// Most [`SolverConfig::tries`] accepted (each is a whole solve), and most
 /// [`SolverConfig::coarse_tries`].
 pub const MAX_TRIES: usize = 64;
@@ -1289,6 +1302,9 @@ struct Momentum {
     last: Option<Vec<Rigid>>,
     alpha: f64,
     max: f64,
+    /// Each bone's stretch axes [K] where the tracks are stretched motions
+    /// ([`transforms::extrapolate`]); none for rigid ones.
+    stretch: Option<Vec<glam::DMat3>>,
 }
 
 impl Momentum {
@@ -1297,6 +1313,15 @@ impl Momentum {
             last: None,
             alpha: max,
             max,
+            stretch: None,
+        }
+    }
+
+    /// For tracks stretched along each bone's `axes` [K] ([`scale::refine`]).
+    fn stretched(max: f64, axes: &[glam::DMat3]) -> Self {
+        Momentum {
+            stretch: Some(axes.to_vec()),
+            ..Momentum::new(max)
         }
     }
 
@@ -1309,7 +1334,7 @@ impl Momentum {
     fn extrapolate(&mut self, seq: &Sequence, influences: &[Influences], world: &mut Vec<Rigid>, k: usize) -> bool {
         match self.last.take() {
             Some(last) if self.alpha > 0.0 => {
-                *world = transforms::extrapolate(seq.rest, influences, &last, world, k, self.alpha);
+                *world = transforms::extrapolate(seq.rest, influences, &last, world, k, self.alpha, self.stretch.as_deref());
                 true
             }
             _ => false,
@@ -1560,7 +1585,11 @@ fn validate(cfg: &SolverConfig) -> Result<(), RigError> {
             });
         }
     }
-    for (name, factor) in [("extrapolation", cfg.extrapolation), ("rest_extrapolation", cfg.rest_extrapolation)] {
+    for (name, factor) in [
+        ("extrapolation", cfg.extrapolation),
+        ("rest_extrapolation", cfg.rest_extrapolation),
+        ("scale_extrapolation", cfg.scale_extrapolation),
+    ] {
         if !(0.0..=MAX_EXTRAPOLATION).contains(&factor) {
             return Err(RigError::InvalidOption {
                 name,

@@ -35,7 +35,11 @@ const PROXIMAL: f64 = 1e-9;
 /// rounds' stretched motions too, [`super::scale::refine`]). The sums over frames of the pair
 /// products come from [`PairMoments`] (K²·T once), so only `Σ_t R_tjᵀ v_t` is per vertex.
 /// A tiny proximal term keeps the step a descent where the matrix is near singular.
-pub fn update(seq: &Sequence, influences: &[Influences], world: &[Rigid], k: usize) -> Vec<DVec3> {
+///
+/// `pull` (0 for none) adds `pull · |p − v_0|²` to each vertex's error, v_0 its position in
+/// the input's first frame: it holds the bind pose near the first frame where the fit
+/// hardly sees the difference ([`super::scale::DRIFT_COST`]).
+pub fn update(seq: &Sequence, influences: &[Influences], world: &[Rigid], k: usize, pull: f64) -> Vec<DVec3> {
     let (n, frames) = (seq.vertices, seq.frame_count);
     let moments = PairMoments::new(world, k, frames);
     let chunks: Vec<Vec<DVec3>> = (0..n.div_ceil(CHUNK))
@@ -72,12 +76,12 @@ pub fn update(seq: &Sequence, influences: &[Influences], world: &[Rigid], k: usi
                     }
                     let old = seq.rest[i];
                     let lambda = PROXIMAL * (m.x_axis.x + m.y_axis.y + m.z_axis.z) / 3.0;
-                    let m = m + DMat3::IDENTITY * lambda;
+                    let m = m + DMat3::IDENTITY * (lambda + pull);
                     let det = m.determinant();
                     if !(det.is_finite() && det > 0.0) {
                         return old;
                     }
-                    let p = m.inverse() * (rhs + old * lambda);
+                    let p = m.inverse() * (rhs + old * lambda + seq.pos(0, i) * pull);
                     if !p.is_finite() {
                         return old;
                     }
@@ -172,7 +176,7 @@ pub fn refine(
         let extrapolated = momentum.extrapolate(&now, &inf, &mut wor, k);
         // What an undone round goes back to (the tracks are in `world_before`).
         let influences_before = extrapolated.then(|| inf.clone());
-        let moved = update(&now, &inf, &wor, k);
+        let moved = update(&now, &inf, &wor, k, 0.0);
         let moved_seq = Sequence { rest: &moved, ..*seq };
         if best.rounds.is_multiple_of(ROUNDS_PER_WEIGHT_STEP) {
             weights::update(&moved_seq, &wor, k, cfg, &mut inf);
@@ -317,13 +321,40 @@ mod tests {
         let mut rng = crate::network::data::Rng::new(9);
         let start: Vec<DVec3> = truth.iter().map(|p| *p + 0.05 * rng.unit_vector()).collect();
         let seq = Sequence::new(&start, &cache).unwrap();
-        let moved = update(&seq, &influences, &world, k);
+        let moved = update(&seq, &influences, &world, k, 0.0);
         let worst = moved.iter().zip(&truth).map(|(a, b)| (*a - *b).length()).fold(0.0, f64::max);
         // The cache is float32, so the positions come back to its precision.
         assert!(worst < 1e-5, "farthest from the truth: {worst}");
         assert!(moved
             .iter()
             .all(|p| p.x as f32 as f64 == p.x && p.y as f32 as f64 == p.y && p.z as f32 as f64 == p.z));
+    }
+
+    #[test]
+    fn the_pull_holds_the_bind_pose_towards_the_first_frame() {
+        let k = 4;
+        let (truth, influences, world, cache) = skinned_cylinder(3, k, 12, 5);
+        let seq = Sequence::new(&truth, &cache).unwrap();
+        // The random motions move frame 0 too, so the positions the motions were made from
+        // are not the first frame.
+        let off_first = |pull: f64| -> f64 {
+            let moved = update(&seq, &influences, &world, k, pull);
+            moved
+                .iter()
+                .enumerate()
+                .map(|(i, p)| (*p - seq.pos(0, i)).length_squared())
+                .sum::<f64>()
+                .sqrt()
+        };
+        let free = off_first(0.0);
+        assert!(free > 0.1, "the truth lies {free} off the first frame");
+        // Each vertex's normal matrix is about T times the identity, so a pull of T goes
+        // about half way; a far larger one lands on the first frame.
+        let pulls = [1.0, 12.0, 100.0, 1e9];
+        let off: Vec<f64> = pulls.iter().map(|&p| off_first(p)).collect();
+        assert!(free > off[0] && off[0] > off[1] && off[1] > off[2], "{free} {off:?}");
+        assert!(off[1] < 0.75 * free && off[1] > 0.25 * free, "a pull of T: {} of {free}", off[1]);
+        assert!(off[3] < 1e-5, "a huge pull leaves {}", off[3]);
     }
 
     /// A bending cylinder whose first frame (the rest pose a solve starts from) carries

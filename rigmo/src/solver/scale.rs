@@ -26,18 +26,21 @@ pub struct Refined {
     pub err: f64,
 }
 
-/// Alternates bind-pose steps (where `move_rest`), stretched transform steps (each bone
-/// along its `axes` [K]) and weight steps (in one round of every
-/// [`super::rest::ROUNDS_PER_WEIGHT_STEP`], from the first), from the bind pose `rest`, at
-/// most `rounds` times, stopping where a round gains less than
-/// [`super::rest::rest_tolerance`] (relative) for `cfg.patience` rounds in a row, as the
-/// bind-pose rounds do. Each step minimises the error over its own unknowns (a rigid
+/// Alternates bind-pose steps (where `move_rest`, held near the first frame by
+/// [`DRIFT_COST`]), stretched transform steps (each bone along its `axes` [K]) and weight
+/// steps (in one round of every [`super::rest::ROUNDS_PER_WEIGHT_STEP`], from the first),
+/// from the bind pose `rest`, at most `rounds` times, stopping where a round gains less
+/// than [`super::rest::rest_tolerance`] (relative) for `cfg.patience` rounds in a row, as
+/// the bind-pose rounds do. Each step minimises the error over its own unknowns (a rigid
 /// motion is a stretch of 1, so the first round starts from the rigid rig's error; the
-/// bind-pose step is the same least squares for any linear bone motion), so the error
-/// never rises. The bind pose the rigid rounds found suits rigid bones: moved on with the
-/// stretches, E_RMS fell a further 0.90× in geometric mean on five shared sequences for
-/// 1.35× the time (session 36). `rest`, `influences` and `world` end at the best rig;
-/// `err` is the error they start at. An exact fit is left as it is.
+/// bind-pose step is the same least squares for any linear bone motion). The bind pose
+/// the rigid rounds found suits rigid bones: moved on with the stretches, E_RMS fell a
+/// further 0.90× in geometric mean on five shared sequences for 1.35× the time (session
+/// 36). With `cfg.scale_extrapolation` above 0 each round first carries the stretched
+/// tracks along their last round's step ([`super::Momentum`]); a round that ends worse
+/// than it started is undone (bind pose, weights and tracks) and is no stall. `rest`,
+/// `influences` and `world` end at the best rig; `err` is the error they start at. An
+/// exact fit is left as it is.
 #[allow(clippy::too_many_arguments)]
 pub fn refine(
     seq: &Sequence,
@@ -58,16 +61,40 @@ pub fn refine(
     let e_rms = |err: f64| crate::metrics::e_rms_from_sum(err, seq.vertices, seq.frame_count, diag);
     let mut stalls = super::rest::Stalls::new(cfg, seq);
     let stretch: Vec<Option<DMat3>> = axes.iter().map(|&u| Some(u)).collect();
+    let mut momentum = super::Momentum::stretched(cfg.scale_extrapolation, axes);
+    // The bind pose of (inf, wor), and their Σ|v − v̂|²: what an undone round goes back to.
     let mut now = rest.clone();
+    let mut err_now = err;
     while best.rounds < rounds && e_rms(best.err) > super::EXACT_E_RMS {
-        if move_rest {
-            now = super::rest::update(&Sequence { rest: &now, ..*seq }, &inf, &wor, k);
-        }
-        let at = Sequence { rest: &now, ..*seq };
+        let world_before = momentum.on().then(|| wor.clone());
+        let extrapolated = momentum.extrapolate(&Sequence { rest: &now, ..*seq }, &inf, &mut wor, k);
+        let influences_before = extrapolated.then(|| inf.clone());
+        let moved = if move_rest {
+            let pull = DRIFT_COST * err_now / (seq.vertices as f64 * diag * diag);
+            super::rest::update(&Sequence { rest: &now, ..*seq }, &inf, &wor, k, pull)
+        } else {
+            now.clone()
+        };
+        let at = Sequence { rest: &moved, ..*seq };
         if best.rounds.is_multiple_of(super::rest::ROUNDS_PER_WEIGHT_STEP) {
             weights::update(&at, &wor, k, cfg, &mut inf);
         }
-        let e = transforms::update_scaled(&at, &inf, &mut wor, k, &stretch);
+        let mut e = transforms::update_scaled(&at, &inf, &mut wor, k, &stretch);
+        let mut undone = false;
+        match (world_before, influences_before) {
+            (Some(world_before), Some(influences_before)) if e > err_now => {
+                momentum.reject();
+                (wor, inf, e) = (world_before, influences_before, err_now);
+                undone = true;
+            }
+            (world_before, _) => {
+                if let Some(world_before) = world_before {
+                    momentum.accept(extrapolated, world_before);
+                }
+                now = moved;
+            }
+        }
+        err_now = e;
         best.rounds += 1;
         let gained = best.err - e;
         if e < best.err {
@@ -81,12 +108,30 @@ pub fn refine(
             of: rounds,
             e_rms: e_rms(best.err),
         });
+        // An undone round is not a stall: the next one is a plain step.
+        if undone {
+            continue;
+        }
         if stalls.stop_after(gained, best.err) {
             break;
         }
     }
     best
 }
+
+/// What the stretch rounds' bind-pose steps charge for moving the bind pose off the
+/// input's first frame: a move of RMS δ (a fraction of the bounding-box diagonal) costs
+/// `DRIFT_COST · δ²` of the error the round starts at (a pull of `DRIFT_COST · err /
+/// (N · diag²)` on each vertex, [`super::rest::update`]), so a 1% move must take more than
+/// 10% off the error. Linear blend skinning lets a bone's motion move into its vertices'
+/// bind positions at little cost to the fit, and extrapolated rounds walk that way. Without
+/// a charge (session 37, `rigmo convert` at the defaults, seed 0) the bind positions moved
+/// up to 11.6% of the diagonal on dolphin_md2 (2.6% in RMS) and 7.1% on faerie_md2 for
+/// E_RMS 0.5721 and 0.4964; at 1000, up to 1.1% and 1.9% for 0.5662 and 0.4965, and where a
+/// move buys much (fox_run 0.0055, 1.6%; cesiumman_walk 0.0192, 2.6%) it still happens.
+/// 300 let dolphin_md2 move 2.7%; a pull fixed relative to the fit (not to its error)
+/// held the MD2 characters only at strengths that gave back a third of fox_run's gain.
+pub const DRIFT_COST: f64 = 1000.0;
 
 /// How many times its share of the rig's numbers a bone's scale track must take off the
 /// squared error to be kept ([`drop_small_scales`]): 1, the break-even of error against

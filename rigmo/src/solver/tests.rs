@@ -972,9 +972,10 @@ fn an_extrapolation_outside_its_range_is_refused() {
     let seq = Sequence::new(&rest, &frames).unwrap();
     for bad in [-0.5, f64::NAN, MAX_EXTRAPOLATION + 1.0] {
         type Setter = (&'static str, fn(&mut SolverConfig, f64));
-        let setters: [Setter; 2] = [
+        let setters: [Setter; 3] = [
             ("extrapolation", |c, v| c.extrapolation = v),
             ("rest_extrapolation", |c, v| c.rest_extrapolation = v),
+            ("scale_extrapolation", |c, v| c.scale_extrapolation = v),
         ];
         for (name, set) in setters {
             let mut cfg = SolverConfig::default();
@@ -1238,4 +1239,47 @@ fn the_stretch_rounds_follow_a_ball_that_stretches_along_a_tilted_axis() {
             );
         }
     }
+}
+
+#[test]
+fn extrapolated_stretch_rounds_fit_closer_than_plain_ones() {
+    // A noisy breathing ball under three bones: the stretch rounds gain for many rounds.
+    let (rest, frames, _) = breathing_ball(16, 0.2, 0.02);
+    let seq = Sequence::new(&rest, &frames).unwrap();
+    let carried = SolverConfig {
+        bones: 3,
+        iterations: Iterations::Fixed(10),
+        rest_iterations: Iterations::Fixed(10),
+        scale_iterations: Iterations::Fixed(60),
+        ..Default::default()
+    };
+    assert!(carried.scale_extrapolation > 0.0, "the default carries the tracks");
+    let plain = SolverConfig {
+        scale_extrapolation: 0.0,
+        ..carried.clone()
+    };
+    let run = |cfg: &SolverConfig| {
+        let mut heard = 0;
+        let (rig, report) = solve(&seq, cfg, &mut |p| {
+            if let Progress::Scale { .. } = p {
+                heard += 1;
+            }
+        })
+        .unwrap();
+        assert!(report.scale_iterations > 0);
+        assert_eq!(heard, report.scale_iterations, "every round, undone or not, is reported");
+        // The report's error is the written rig's.
+        assert!((rig_e_rms(&seq, &rig) - report.scale_e_rms).abs() <= 1e-6 * report.scale_e_rms.max(1.0));
+        report
+    };
+    let (a, b) = (run(&plain), run(&carried));
+    // The same rig before the stretch rounds, so they are the whole difference.
+    assert_eq!(a.rest_e_rms, b.rest_e_rms);
+    // 1.39 against 1.61 when written.
+    assert!(
+        b.scale_e_rms < 0.95 * a.scale_e_rms,
+        "extrapolated {} against plain {}",
+        b.scale_e_rms,
+        a.scale_e_rms
+    );
 }

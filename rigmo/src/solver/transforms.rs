@@ -428,13 +428,26 @@ fn frame_error(seq: &Sequence, influences: &[Influences], frame: &[Rigid], t: us
 }
 
 /// The tracks `now` carried `alpha` times further along their step from `last` (both
-/// [T, K]), each bone about its weighted rest centroid ([`crate::math::extrapolate_rigid`]).
-pub fn extrapolate(rest: &[DVec3], influences: &[Influences], last: &[Rigid], now: &[Rigid], k: usize, alpha: f64) -> Vec<Rigid> {
+/// [T, K]), each bone about its weighted rest centroid: as rigid motions
+/// ([`crate::math::extrapolate_rigid`]), or with `stretch` [K] as motions stretched along
+/// each bone's axes ([`crate::math::extrapolate_stretched`], within [`SCALE_RANGE`]).
+pub fn extrapolate(
+    rest: &[DVec3],
+    influences: &[Influences],
+    last: &[Rigid],
+    now: &[Rigid],
+    k: usize,
+    alpha: f64,
+    stretch: Option<&[DMat3]>,
+) -> Vec<Rigid> {
     let (_, pivots) = super::weighted_centroids(rest, influences, k);
     last.iter()
         .zip(now)
         .enumerate()
-        .map(|(j, (a, b))| crate::math::extrapolate_rigid(a, b, alpha, pivots[j % k]))
+        .map(|(j, (a, b))| match stretch {
+            Some(axes) => crate::math::extrapolate_stretched(a, b, &axes[j % k], alpha, pivots[j % k], SCALE_RANGE),
+            None => crate::math::extrapolate_rigid(a, b, alpha, pivots[j % k]),
+        })
         .collect()
 }
 
