@@ -762,6 +762,31 @@ mod tests {
     }
 
     #[test]
+    fn a_stretched_motion_extrapolates_its_rotation_stretch_and_pivot() {
+        let u = some_axes();
+        let axis = DVec3::new(0.3, 1.0, -0.2).normalize();
+        let motion = |angle: f64, scales: DVec3, trans: DVec3| {
+            Rigid::new(
+                DMat3::from_quat(DQuat::from_axis_angle(axis, angle)) * u * DMat3::from_diagonal(scales) * u.transpose(),
+                trans,
+            )
+        };
+        let last = motion(0.1, DVec3::new(1.0, 1.125, 0.875), DVec3::new(0.0, 1.0, 0.0));
+        let now = motion(0.25, DVec3::new(1.0, 1.25, 0.75), DVec3::new(0.5, 1.0, 0.0));
+        let pivot = DVec3::new(1.0, -2.0, 0.5);
+        let next = extrapolate_stretched(&last, &now, &u, 1.0, pivot, (0.5, 2.0));
+        // The rotation turns on by its step, each stretch goes on along its line, and the
+        // pivot's image along its own.
+        let want = motion(0.4, DVec3::new(1.0, 1.375, 0.625), DVec3::ZERO);
+        assert!((next.rot - want.rot).abs_diff_eq(DMat3::ZERO, 1e-12), "{:?}", next.rot);
+        assert!((next.apply(pivot) - (2.0 * now.apply(pivot) - last.apply(pivot))).length() < 1e-12);
+        // Within the range, as float16 values.
+        let far = extrapolate_stretched(&last, &now, &u, 8.0, pivot, (0.5, 2.0));
+        let s = far.axis_scales(&u);
+        assert!((s - DVec3::new(1.0, 2.0, 0.5)).length() < 1e-12, "{s:?}");
+    }
+
+    #[test]
     fn the_stretch_fit_recovers_a_stretched_motion() {
         let q = DQuat::from_axis_angle(DVec3::new(0.2, -1.0, 0.4).normalize(), 1.1);
         let u = some_axes();
