@@ -1358,6 +1358,47 @@ impl Momentum {
     fn forget(&mut self) {
         self.last = None;
     }
+
+    /// Starts a round of the rounds after the alternation ([`rest::refine`],
+    /// [`scale::refine`]): keeps what an undone round goes back to, then carries `world`
+    /// along its last step.
+    fn begin_round(&mut self, seq: &Sequence, influences: &[Influences], world: &mut Vec<Rigid>, k: usize) -> RoundStart {
+        let world_before = self.on().then(|| world.clone());
+        let extrapolated = self.extrapolate(seq, influences, world, k);
+        RoundStart {
+            extrapolated,
+            world: world_before,
+            influences: extrapolated.then(|| influences.to_vec()),
+        }
+    }
+
+    /// Ends a round begun at `start` with error `start_err` that ended at `err`: an
+    /// extrapolated round that ended worse is undone (`world` and `influences` put back,
+    /// the factor halved) and gives true; any other is accepted.
+    fn end_round(&mut self, start: RoundStart, err: f64, start_err: f64, world: &mut Vec<Rigid>, influences: &mut Vec<Influences>) -> bool {
+        match (start.world, start.influences) {
+            (Some(world_before), Some(influences_before)) if err > start_err => {
+                self.reject();
+                (*world, *influences) = (world_before, influences_before);
+                true
+            }
+            (world_before, _) => {
+                if let Some(world_before) = world_before {
+                    self.accept(start.extrapolated, world_before);
+                }
+                false
+            }
+        }
+    }
+}
+
+/// What a round after the alternation goes back to if it is undone
+/// ([`Momentum::begin_round`]): the tracks and weights it started from, kept only where it
+/// could be (the tracks while momentum is on, the weights where it was extrapolated).
+struct RoundStart {
+    extrapolated: bool,
+    world: Option<Vec<Rigid>>,
+    influences: Option<Vec<Influences>>,
 }
 
 /// A bone swap whose outcome is not judged yet.

@@ -172,29 +172,18 @@ pub fn refine(
     let mut stalls = Stalls::new(cfg, seq);
     while best.rounds < rounds && crate::metrics::e_rms_from_sum(best.err, seq.vertices, seq.frame_count, diag) > super::EXACT_E_RMS {
         let now = Sequence { rest: &rest, ..*seq };
-        let world_before = momentum.on().then(|| wor.clone());
-        let extrapolated = momentum.extrapolate(&now, &inf, &mut wor, k);
-        // What an undone round goes back to (the tracks are in `world_before`).
-        let influences_before = extrapolated.then(|| inf.clone());
+        let start = momentum.begin_round(&now, &inf, &mut wor, k);
         let moved = update(&now, &inf, &wor, k, 0.0);
         let moved_seq = Sequence { rest: &moved, ..*seq };
         if best.rounds.is_multiple_of(ROUNDS_PER_WEIGHT_STEP) {
             weights::update(&moved_seq, &wor, k, cfg, &mut inf);
         }
         let mut e = transforms::update(&moved_seq, &inf, &mut wor, k);
-        let mut undone = false;
-        match (world_before, influences_before) {
-            (Some(world_before), Some(influences_before)) if e > err_now => {
-                momentum.reject();
-                (wor, inf, e) = (world_before, influences_before, err_now);
-                undone = true;
-            }
-            (world_before, _) => {
-                if let Some(world_before) = world_before {
-                    momentum.accept(extrapolated, world_before);
-                }
-                rest = moved;
-            }
+        let undone = momentum.end_round(start, e, err_now, &mut wor, &mut inf);
+        if undone {
+            e = err_now;
+        } else {
+            rest = moved;
         }
         err_now = e;
         best.rounds += 1;

@@ -66,9 +66,7 @@ pub fn refine(
     let mut now = rest.clone();
     let mut err_now = err;
     while best.rounds < rounds && e_rms(best.err) > super::EXACT_E_RMS {
-        let world_before = momentum.on().then(|| wor.clone());
-        let extrapolated = momentum.extrapolate(&Sequence { rest: &now, ..*seq }, &inf, &mut wor, k);
-        let influences_before = extrapolated.then(|| inf.clone());
+        let start = momentum.begin_round(&Sequence { rest: &now, ..*seq }, &inf, &mut wor, k);
         let moved = if move_rest {
             let pull = DRIFT_COST * err_now / (seq.vertices as f64 * diag * diag);
             super::rest::update(&Sequence { rest: &now, ..*seq }, &inf, &wor, k, pull)
@@ -80,19 +78,11 @@ pub fn refine(
             weights::update(&at, &wor, k, cfg, &mut inf);
         }
         let mut e = transforms::update_scaled(&at, &inf, &mut wor, k, &stretch);
-        let mut undone = false;
-        match (world_before, influences_before) {
-            (Some(world_before), Some(influences_before)) if e > err_now => {
-                momentum.reject();
-                (wor, inf, e) = (world_before, influences_before, err_now);
-                undone = true;
-            }
-            (world_before, _) => {
-                if let Some(world_before) = world_before {
-                    momentum.accept(extrapolated, world_before);
-                }
-                now = moved;
-            }
+        let undone = momentum.end_round(start, e, err_now, &mut wor, &mut inf);
+        if undone {
+            e = err_now;
+        } else {
+            now = moved;
         }
         err_now = e;
         best.rounds += 1;
