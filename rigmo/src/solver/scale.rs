@@ -118,9 +118,10 @@ pub fn refine(
 /// a charge (session 37, `rigmo convert` at the defaults, seed 0) the bind positions moved
 /// up to 11.6% of the diagonal on dolphin_md2 (2.6% in RMS) and 7.1% on faerie_md2 for
 /// E_RMS 0.5721 and 0.4964; at 1000, up to 1.1% and 1.9% for 0.5662 and 0.4965, and where a
-/// move buys much (fox_run 0.0055, 1.6%; cesiumman_walk 0.0192, 2.6%) it still happens.
-/// 300 let dolphin_md2 move 2.7%; a pull fixed relative to the fit (not to its error)
-/// held the MD2 characters only at strengths that gave back a third of fox_run's gain.
+/// move buys much (fox_run 0.0056, 1.6%; cesiumman_walk 0.0192, 2.6%) it still happens.
+/// 300 let dolphin_md2 move 2.7%. A pull relative to each vertex's normal matrix instead
+/// of the error held the MD2 characters only where it also gave back more than half of
+/// fox_run's gain (0.0071, against 0.0082 plain).
 pub const DRIFT_COST: f64 = 1000.0;
 
 /// How many times its share of the rig's numbers a bone's scale track must take off the
