@@ -68,7 +68,13 @@ pub fn refine(
     while best.rounds < rounds && e_rms(best.err) > super::EXACT_E_RMS {
         let start = momentum.begin_round(&Sequence { rest: &now, ..*seq }, &inf, &mut wor, k);
         let moved = if move_rest {
-            let pull = DRIFT_COST * err_now / (seq.vertices as f64 * diag * diag);
+            // Plain rounds hardly move the bind pose (v0.22.0's rigs: at most 0.6% of the
+            // diagonal on the shared sequences), so only carried ones are charged.
+            let pull = if momentum.on() {
+                DRIFT_COST * err_now / (seq.vertices as f64 * diag * diag)
+            } else {
+                0.0
+            };
             super::rest::update(&Sequence { rest: &now, ..*seq }, &inf, &wor, k, pull)
         } else {
             now.clone()
@@ -109,7 +115,7 @@ pub fn refine(
     best
 }
 
-/// What the stretch rounds' bind-pose steps charge for moving the bind pose off the
+/// What the extrapolated stretch rounds' bind-pose steps charge for moving the bind pose off the
 /// input's first frame: a move of RMS δ (a fraction of the bounding-box diagonal) costs
 /// `DRIFT_COST · δ²` of the error the round starts at (a pull of `DRIFT_COST · err /
 /// (N · diag²)` on each vertex, [`super::rest::update`]), so a 1% move must take more than
