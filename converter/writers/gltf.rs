@@ -233,14 +233,55 @@ pub(crate) fn track(frames: impl Iterator<Item = Rigid>) -> (Vec<f32>, Vec<f32>)
     (t, r)
 }
 
-/// [T] joint-local transforms of bone `j` relative to the root joint: T_k,local(t) · B_k,
-/// where B_k places the joint at the bone's Gaussian centre, oriented along its stretch
-/// axes (its bind pose, [`Rig::bind_joint`]). Its matrix is R·U·S (U the axes): a joint's
-/// rotation R·U and its scale S.
-pub(crate) fn bone_joint_frames(rig: &Rig, j: usize) -> Vec<Rigid> {
-    let k = rig.bone_count();
-    let bind = rig.bind_joint(j);
-    (0..rig.frame_count()).map(|t| rig.local[t * k + j].compose(&bind)).collect()
+/// One joint's keys, relative to its parent joint.
+pub(crate) struct JointTrack {
+    /// [T·3] translations.
+    pub translation: Vec<f32>,
+    /// [T·4] rotations (x, y, z, w), signs kept continuous.
+    pub rotation: Vec<f32>,
+    /// [T·3] scales (float16 values), for a stretch node.
+    pub scale: Option<Vec<f32>>,
+    /// The translation is 0 in every frame (a stretched bone's joint sits at its stretch
+    /// node's origin), so glTF needs no track for it.
+    pub at_parent: bool,
+}
+
+/// The tracks of the root joint, of each bone's joint (bone j's is joint j + 1) and of a
+/// stretch node for each stretched bone ([`Rig::is_scaled`]), in that order, from
+/// [`Rig::bone_keys`]; and the stretched bones, in order. A rigid bone's joint is a child
+/// of the root; a stretched one's a child of its stretch node, which is the root's child.
+pub(crate) fn joint_tracks(rig: &Rig) -> (Vec<JointTrack>, Vec<usize>) {
+    let plain = |(translation, rotation): (Vec<f32>, Vec<f32>)| JointTrack {
+        translation,
+        rotation,
+        scale: None,
+        at_parent: false,
+    };
+    let mut joints = vec![plain(track(rig.root.iter().copied()))];
+    let mut stretch_nodes = Vec::new();
+    let mut stretched = Vec::new();
+    for j in 0..rig.bone_count() {
+        let keys = rig.bone_keys(j);
+        let node = plain(track(keys.iter().map(|key| Rigid::new(key.rotation, key.translation))));
+        if !rig.is_scaled(j) {
+            joints.push(node);
+            continue;
+        }
+        let (translation, rotation) = track(keys.iter().map(|key| Rigid::new(key.joint_rotation, DVec3::ZERO)));
+        joints.push(JointTrack {
+            translation,
+            rotation,
+            scale: None,
+            at_parent: true,
+        });
+        stretch_nodes.push(JointTrack {
+            scale: Some(keys.iter().flat_map(|key| vec_f32(key.scale)).collect()),
+            ..node
+        });
+        stretched.push(j);
+    }
+    joints.extend(stretch_nodes);
+    (joints, stretched)
 }
 
 /// Builds the glTF JSON and its binary buffer.
@@ -353,31 +394,35 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
         primitive["mode"] = json!(4);
     }
 
-    // Skin: joint 0 = root (bind = identity), joint k+1 = bone k bound at its Gaussian centre,
-    // oriented along its stretch axes U (the identity for a rigid bone).
+    // Skin: joint 0 = root (bind = identity), joint k+1 = bone k bound at its Gaussian centre
+    // with the root's axes, then the stretch node of each stretched bone (bound where its
+    // bone is; it carries no weight, but a joint's parent being a joint keeps every client's
+    // armature in one piece).
     // Quantised positions need the dequantisation D = T(lo)·S(size) in every skinning
     // matrix. It goes into the bone nodes, not the inverse bind matrices: Blender's importer
     // drops any scale in those (edit bones have none), which moved the mesh by up to 2.5 in
     // E_RMS. With the bind at the centre in decoded units, c' = (c − lo) / size, the bone
     // node is the unquantised one with a constant uniform scale:
-    // T_local·T(c)·R(U)·S(size)·R(Uᵀ)·T(−c') = T_local·T(lo)·S(size). A uniform scale
-    // commutes with the rotation Blender puts between its bones and the nodes, so it stays
-    // a plain scale there.
+    // T_local·T(c)·S(size)·T(−c') = T_local·T(lo)·S(size). A uniform scale commutes with
+    // the rotation Blender puts between its bones and the nodes, and with a stretch node's
+    // scale above it, so it stays a plain scale there.
     let bind_center = |c: DVec3| match dequant {
         Some((lo, size)) => (c - lo) / size,
         None => c,
     };
-    let mut ibm = Vec::with_capacity((k + 1) * 16);
+    let (joint_keys, stretched) = joint_tracks(rig);
+    let mut ibm = Vec::with_capacity(joint_keys.len() * 16);
     ibm.extend(Rigid::IDENTITY.to_cols_array_4x4().map(|v| v as f32));
-    for j in 0..k {
-        // The inverse of the bind T(c')·R(U): R(Uᵀ)·T(−c'). U is the identity for a rigid bone.
-        let axes_t = rig.axes[j].transpose();
-        let inverse_bind = Rigid::new(axes_t, -(axes_t * bind_center(rig.bones[j].center)));
-        ibm.extend(inverse_bind.to_cols_array_4x4().map(|v| v as f32));
+    for bone in &rig.bones {
+        ibm.extend(Rigid::translation(-bind_center(bone.center)).to_cols_array_4x4().map(|v| v as f32));
+    }
+    for &j in &stretched {
+        ibm.extend(Rigid::translation(-rig.bones[j].center).to_cols_array_4x4().map(|v| v as f32));
     }
     let ibm_acc = b.floats(&ibm, "MAT4", None, false);
 
-    // Animation tracks: root node = T_root(t); bone node = T_k,local(t) · B_k.
+    // Animation tracks: root node = T_root(t); bone node = T_k,local(t) · T(c_k), split over
+    // two nodes where the bone stretches ([`rigmo::BoneKey`]).
     let times: Vec<f32> = (0..t_count).map(|t| (t as f64 / mesh.fps) as f32).collect();
     let time_acc = b.floats(&times, "SCALAR", None, true);
     // Every track's keys go into one buffer view, each track an accessor at its offset into
@@ -386,23 +431,8 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
     // rotations) or 16·T bytes long, so each offset is a multiple of 4 as glTF requires.
     let root_node = 1;
     let quantize = opts.quantize;
-    // (node, translation keys, rotation keys): the root, then bone j at node j + 2.
-    let tracks: Vec<(usize, Vec<f32>, Vec<f32>)> = std::iter::once((root_node, track(rig.root.iter().copied())))
-        .chain((0..k).map(|j| (j + 2, track(bone_joint_frames(rig, j).into_iter()))))
-        .map(|(node, (tr, rot))| (node, tr, rot))
-        .collect();
-    // A bone node's scale: its stretch along its axes at each frame (only bones that have
-    // one other than 1 get a track), times the quantised positions' size where the node
-    // carries it (a uniform scale, so it commutes with the stretch).
+    // Joint i is node i + 1: the root, bone j at node j + 2, then the stretch nodes.
     let node_scale = dequant.map_or(1.0, |(_, size)| size as f32);
-    let scale_keys = |j: usize| -> Vec<f32> {
-        (0..t_count)
-            .flat_map(|t| vec_f32(rig.bone_scale(t, j)).map(|s| s * node_scale))
-            .collect()
-    };
-    let scale_tracks: Vec<Option<Vec<f32>>> = std::iter::once(None)
-        .chain((0..k).map(|j| rig.is_scaled(j).then(|| scale_keys(j))))
-        .collect();
     let rotation_bytes = |rot: &[f32]| -> Vec<u8> {
         if quantize {
             rot.iter()
@@ -414,68 +444,97 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
     };
     let mut keys = Vec::new();
     // (node, translation offset, rotation offset, scale offset) into `keys`.
-    let mut offsets = Vec::with_capacity(tracks.len());
-    for ((node, tr, rot), scales) in tracks.iter().zip(&scale_tracks) {
-        let t_at = keys.len();
-        keys.extend(tr.iter().flat_map(|v| v.to_le_bytes()));
+    let mut offsets = Vec::with_capacity(joint_keys.len());
+    for (i, joint) in joint_keys.iter().enumerate() {
+        let t_at = (!joint.at_parent).then(|| {
+            let at = keys.len();
+            keys.extend(joint.translation.iter().flat_map(|v| v.to_le_bytes()));
+            at
+        });
         let r_at = keys.len();
-        keys.extend(rotation_bytes(rot));
-        let s_at = scales.as_ref().map(|scales| {
+        keys.extend(rotation_bytes(&joint.rotation));
+        let s_at = joint.scale.as_ref().map(|scales| {
             let at = keys.len();
             keys.extend(scales.iter().flat_map(|v| v.to_le_bytes()));
             at
         });
-        offsets.push((*node, t_at, r_at, s_at));
+        offsets.push((i + 1, t_at, r_at, s_at));
     }
     let keys_view = b.view(&keys, None);
     let mut samplers = Vec::new();
     let mut channels = Vec::new();
     for &(node, t_at, r_at, s_at) in &offsets {
-        let ta = b.accessor_at(keys_view, t_at, FLOAT, t_count, "VEC3", false, None);
+        let ta = t_at.map(|at| b.accessor_at(keys_view, at, FLOAT, t_count, "VEC3", false, None));
         let ra = if quantize {
             b.accessor_at(keys_view, r_at, SHORT, t_count, "VEC4", true, None)
         } else {
             b.accessor_at(keys_view, r_at, FLOAT, t_count, "VEC4", false, None)
         };
         let sa = s_at.map(|at| b.accessor_at(keys_view, at, FLOAT, t_count, "VEC3", false, None));
-        for (acc, path) in [(ta, "translation"), (ra, "rotation")]
+        for (acc, path) in ta
+            .map(|ta| (ta, "translation"))
             .into_iter()
+            .chain([(ra, "rotation")])
             .chain(sa.map(|sa| (sa, "scale")))
         {
             samplers.push(json!({"input": time_acc, "output": acc, "interpolation": "LINEAR"}));
             channels.push(json!({"sampler": samplers.len() - 1, "target": {"node": node, "path": path}}));
         }
     }
-    // A node's own translation and rotation are its first key.
-    let first_key = |j: usize| (f32_array(&tracks[j].1[..3]), f32_array(&tracks[j].2[..4]));
-    let (root_t, root_r) = first_key(0);
+    // A node's own translation, rotation and scale are its first keys (glTF's defaults left
+    // out).
+    let first_keys = |joint: &JointTrack| {
+        let mut node = serde_json::Map::new();
+        if !joint.at_parent {
+            node.insert("translation".into(), f32_array(&joint.translation[..3]));
+        }
+        node.insert("rotation".into(), f32_array(&joint.rotation[..4]));
+        if let Some(scale) = &joint.scale {
+            if scale[..3] != [1.0; 3] {
+                node.insert("scale".into(), f32_array(&scale[..3]));
+            }
+        }
+        node
+    };
+    let stretch_node = |j: usize| stretched.iter().position(|&b| b == j).map(|s| k + 2 + s);
+    let mut root = first_keys(&joint_keys[0]);
+    root.insert("name".into(), json!("rigmo_root"));
+    root.insert(
+        "children".into(),
+        json!((0..k).map(|j| stretch_node(j).unwrap_or(j + 2)).collect::<Vec<_>>()),
+    );
+    root.insert("extras".into(), json!({"rigmo": {"role": "root", "bones": k}}));
     let mut nodes = vec![
         json!({"name": mesh.source.name.clone().unwrap_or_else(|| "mesh".into()), "mesh": 0, "skin": 0}),
-        json!({"name": "rigmo_root", "translation": root_t, "rotation": root_r, "children": (0..k).map(|j| j + 2).collect::<Vec<_>>(),
-               "extras": {"rigmo": {"role": "root", "bones": k}}}),
+        Value::Object(root),
     ];
     for (j, bone) in rig.bones.iter().enumerate() {
-        let (tr, rot) = first_key(j + 1);
+        let mut node = serde_json::Map::new();
+        node.insert("name".into(), json!(format!("bone_{j:03}")));
+        node.extend(first_keys(&joint_keys[j + 1]));
+        // The quantised positions' size, a constant uniform scale on every bone's joint.
+        if node_scale != 1.0 {
+            node.insert("scale".into(), f32_array(&[node_scale; 3]));
+        }
         // The Gaussians are a description for other tools, not part of the skinning: at
         // float32 precision, like every number the skinning uses.
-        nodes.push(json!({
-            "name": format!("bone_{j:03}"),
-            "translation": tr,
-            "rotation": rot,
-            "extras": {"rigmo": {"gaussian": {
+        node.insert(
+            "extras".into(),
+            json!({"rigmo": {"gaussian": {
                 "center": f32_array(&vec_f32(bone.center)),
                 "scale": f32_array(&vec_f32(bone.scale)),
                 "rotation": f32_array(&quat_f32(bone.rotation)),
-            }}},
-        }));
-        // A node's own scale is its first key too (the quantised positions' size alone for a
-        // rigid bone of a quantised file).
-        let first_scale = scale_tracks[j + 1]
-            .as_ref()
-            .map_or([node_scale; 3], |keys| [keys[0], keys[1], keys[2]]);
-        if first_scale != [1.0; 3] {
-            nodes[j + 2]["scale"] = f32_array(&first_scale);
-        }
+            }}}),
+        );
+        nodes.push(Value::Object(node));
+    }
+    for (s, &j) in stretched.iter().enumerate() {
+        let mut node = serde_json::Map::new();
+        node.insert("name".into(), json!(format!("bone_{j:03}_stretch")));
+        node.extend(first_keys(&joint_keys[k + 1 + s]));
+        node.insert("children".into(), json!([j + 2]));
+        node.insert("extras".into(), json!({"rigmo": {"role": "stretch", "bone": j}}));
+        nodes.push(Value::Object(node));
     }
 
     let mut doc = json!({
@@ -484,7 +543,7 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
         "scenes": [{"nodes": [0, root_node]}],
         "nodes": nodes,
         "meshes": [{"name": mesh.source.name.clone().unwrap_or_else(|| "mesh".into()), "primitives": [primitive]}],
-        "skins": [{"name": "rigmo_skin", "joints": (1..=k + 1).collect::<Vec<_>>(), "inverseBindMatrices": ibm_acc, "skeleton": root_node}],
+        "skins": [{"name": "rigmo_skin", "joints": (1..=joint_keys.len()).collect::<Vec<_>>(), "inverseBindMatrices": ibm_acc, "skeleton": root_node}],
         "animations": [{"name": "rigmo", "samplers": samplers, "channels": channels}],
         "accessors": b.accessors,
         "bufferViews": b.views,

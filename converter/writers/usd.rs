@@ -4,19 +4,24 @@
 //! Scene layout (the same rig as the glTF writer, joint for joint):
 //! - `/<Name>`: `SkelRoot`, the default prim. Stage: upAxis Y, metersPerUnit 1 (caches
 //!   carry no units; glTF's metres are assumed), time codes 0..T-1 at the sequence fps.
-//! - `/<Name>/Skeleton`: joints `root`, `root/bone_000`, ...; bind transforms (world) are
-//!   identity for the root and, for each bone, a translation to the Gaussian centre after
-//!   a rotation to the bone's stretch axes (the identity for a rigid bone); rest transforms
-//!   are the same, joint-local.
+//! - `/<Name>/Skeleton`: joints `root`, then per bone `root/bone_000`, or for a stretched
+//!   bone `root/bone_000_stretch`, `.../bone_000_fine` and `.../bone_000_fine/bone_000`
+//!   (parents before children, as UsdSkel orders them; the glTF file lists the stretch
+//!   nodes last and has no fine ones); bind transforms (world) are identity for the root
+//!   and a translation to the Gaussian centre for a bone and its stretch and fine joints;
+//!   rest transforms are the same, joint-local.
 //! - `/<Name>/Skeleton/Animation`: `SkelAnimation` with one translation and rotation
-//!   sample per joint per frame (root = T_root(t), bone = T_k,local(t) · B_k), and a scale
-//!   sample per joint per frame where some bone has a stretch (its stretch along its axes,
-//!   float16 values, which half3 holds exactly), else unit scales authored once.
+//!   sample per joint per frame (the glTF file's keys: root = T_root(t), bone =
+//!   T_k,local(t) · T(c_k), split over the two joints where it stretches), and a scale
+//!   sample per joint per frame where some bone stretches (a stretch's singular values,
+//!   each the product of two float16 values, which half3 holds exactly: the stretch joint
+//!   scales by one and the fine joint, which otherwise stays at its parent, by the other;
+//!   1 elsewhere), else unit scales authored once.
 //! - `/<Name>/Mesh`: the rest mesh (triangles, vertex normals, extent) with
 //!   `SkelBindingAPI`: jointIndices/jointWeights primvars (vertex interpolation,
 //!   elementSize 4, the glTF file's quantised weights) and an identity geomBindTransform.
 
-use super::gltf::{bone_joint_frames, skin_slots, track, vec_f32, vertex_normals, WeightEncoding};
+use super::gltf::{joint_tracks, skin_slots, vec_f32, vertex_normals, WeightEncoding};
 use crate::ir::AnimatedMesh;
 use crate::ConvertError;
 use glam::DVec3;
@@ -109,31 +114,85 @@ fn row_major(m: &Rigid) -> Vec<f64> {
 pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &UsdOptions) -> UsdScene {
     let k = rig.bone_count();
     let t_count = rig.frame_count();
-    let mut joints = vec!["root".to_string()];
-    joints.extend((0..k).map(|j| format!("root/bone_{j:03}")));
-    let mut bind = row_major(&Rigid::IDENTITY);
-    for j in 0..k {
-        bind.extend(row_major(&rig.bind_joint(j)));
+    let (tracks, stretched) = joint_tracks(rig);
+    // `order[u]`: what USD joint u plays, a glTF joint or the fine half of one's scale.
+    // Joint j + 1 is bone j; the stretch node of the s-th stretched bone is joint k + 1 + s,
+    // put just before its bone here, with a fine joint between them.
+    enum Source {
+        Joint(usize),
+        Fine(usize),
     }
-    // Bones are children of the root, whose bind is identity, so local rest = world bind.
-    let rest_local = bind.clone();
-
-    let mut per_joint: Vec<(Vec<f32>, Vec<f32>)> = vec![track(rig.root.iter().copied())];
-    per_joint.extend((0..k).map(|j| track(bone_joint_frames(rig, j).into_iter())));
-    let mut translations = Vec::with_capacity(t_count * (k + 1) * 3);
-    let mut rotations = Vec::with_capacity(t_count * (k + 1) * 4);
-    for t in 0..t_count {
-        for (tr, rot) in &per_joint {
-            translations.extend_from_slice(&tr[3 * t..3 * t + 3]);
-            rotations.extend_from_slice(&rot[4 * t..4 * t + 4]);
+    let mut order = vec![Source::Joint(0)];
+    let mut joints = vec!["root".to_string()];
+    let mut bind = row_major(&Rigid::IDENTITY);
+    let mut rest_local = row_major(&Rigid::IDENTITY);
+    let identity = row_major(&Rigid::IDENTITY);
+    for j in 0..k {
+        let at = row_major(&rig.bind_joint(j));
+        match stretched.iter().position(|&b| b == j) {
+            Some(s) => {
+                order.extend([Source::Joint(k + 1 + s), Source::Fine(k + 1 + s), Source::Joint(j + 1)]);
+                let stretch = format!("root/bone_{j:03}_stretch");
+                joints.push(stretch.clone());
+                joints.push(format!("{stretch}/bone_{j:03}_fine"));
+                joints.push(format!("{stretch}/bone_{j:03}_fine/bone_{j:03}"));
+                for _ in 0..3 {
+                    bind.extend(&at);
+                }
+                rest_local.extend(at.iter().chain(&identity).chain(&identity));
+            }
+            None => {
+                order.push(Source::Joint(j + 1));
+                joints.push(format!("root/bone_{j:03}"));
+                bind.extend(&at);
+                rest_local.extend(&at);
+            }
         }
     }
-
-    let scales = (rig.scaled_bones() > 0).then(|| {
-        (0..t_count)
-            .flat_map(|t| std::iter::once(DVec3::ONE).chain((0..k).map(move |j| rig.bone_scale(t, j))))
-            .flat_map(vec_f32)
-            .collect()
+    let mut usd_index = vec![0; tracks.len()];
+    for (u, source) in order.iter().enumerate() {
+        if let Source::Joint(g) = source {
+            usd_index[*g] = u;
+        }
+    }
+    let mut translations = Vec::with_capacity(t_count * order.len() * 3);
+    let mut rotations = Vec::with_capacity(t_count * order.len() * 4);
+    for t in 0..t_count {
+        for source in &order {
+            match source {
+                Source::Joint(g) => {
+                    translations.extend_from_slice(&tracks[*g].translation[3 * t..3 * t + 3]);
+                    rotations.extend_from_slice(&tracks[*g].rotation[4 * t..4 * t + 4]);
+                }
+                Source::Fine(_) => {
+                    translations.extend_from_slice(&[0.0; 3]);
+                    rotations.extend_from_slice(&[0.0, 0.0, 0.0, 1.0]);
+                }
+            }
+        }
+    }
+    // A stretch is a product of two float16 values ([`rigmo::math::split_to_f16_pair`]):
+    // the stretch joint scales by the first, its fine joint by the second.
+    let scales = (!stretched.is_empty()).then(|| {
+        let half = |g: usize, t: usize, fine: bool| -> [f32; 3] {
+            match &tracks[g].scale {
+                Some(s) => [0, 1, 2].map(|c| {
+                    let (a, b) = rigmo::math::split_to_f16_pair(s[3 * t + c] as f64);
+                    (if fine { b } else { a }) as f32
+                }),
+                None => [1.0; 3],
+            }
+        };
+        let mut scales = Vec::with_capacity(t_count * order.len() * 3);
+        for t in 0..t_count {
+            for source in &order {
+                scales.extend_from_slice(&match source {
+                    Source::Joint(g) => half(*g, t, false),
+                    Source::Fine(g) => half(*g, t, true),
+                });
+            }
+        }
+        scales
     });
 
     let scale = opts.weights.scale();
@@ -141,7 +200,7 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &UsdOptions) 
     let mut joint_weights = Vec::with_capacity(rest.len() * 4);
     for inf in &rig.influences {
         let (j, q) = skin_slots(inf, scale);
-        joint_indices.extend(j.iter().map(|&v| v as i32));
+        joint_indices.extend(j.iter().map(|&v| usd_index[v as usize] as i32));
         joint_weights.extend(q.iter().map(|&v| (v as f64 / scale as f64) as f32));
     }
 

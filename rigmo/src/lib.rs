@@ -21,6 +21,6 @@ pub mod solver;
 pub use error::RigError;
 pub use gaussian::GaussianBone;
 pub use math::Rigid;
-pub use rig::Rig;
+pub use rig::{BoneKey, Rig};
 pub use skinning::{Influences, MAX_INFLUENCES};
 pub use solver::{solve, solve_from_influences, Iterations, Progress, Sequence, SolveReport, SolverConfig, Tolerance};

@@ -81,12 +81,11 @@ impl Rigid {
         (g - DMat3::IDENTITY).to_cols_array().iter().all(|v| v.abs() <= SCALE_ROUNDING)
     }
 
-    /// The stretch along each of the orthonormal `axes` (columns): the lengths of
-    /// `rot · axes`' columns, S's diagonal for `rot` = R·U·S·Uᵀ with U = `axes`; 1 to rounding
-    /// for a rotation.
-    pub fn axis_scales(&self, axes: &DMat3) -> DVec3 {
-        let m = self.rot * *axes;
-        DVec3::new(m.x_axis.length(), m.y_axis.length(), m.z_axis.length())
+    /// The stretch of the linear part: its singular values, largest first, each rounded to
+    /// the nearest value the files store ([`singular_parts`], [`round_to_f16_pair`]); 1 to
+    /// rounding for a rotation.
+    pub fn stretch(&self) -> DVec3 {
+        DVec3::from_array(singular_parts(&self.rot).1.to_array().map(round_to_f16_pair))
     }
 
     /// Unit quaternion of the rotation part: `rot` itself where it is a rotation, else
@@ -155,21 +154,79 @@ pub fn extrapolate_rigid(last: &Rigid, now: &Rigid, alpha: f64, pivot: DVec3) ->
     Rigid::new(rot, to + (to - from) * alpha - rot * pivot)
 }
 
-/// As [`extrapolate_rigid`], for motions whose `rot` is R·U·S·Uᵀ: a rotation R after a
-/// stretch S along the orthonormal `axes` U (columns), as the stretch fit gives them. R
-/// steps as a rotation does there, each stretch along a straight line to the nearest
-/// float16 value within `range` (what the fit itself gives), and the image of `pivot`
-/// along a straight line.
-pub fn extrapolate_stretched(last: &Rigid, now: &Rigid, axes: &DMat3, alpha: f64, pivot: DVec3, range: (f64, f64)) -> Rigid {
-    let (from_scales, to_scales) = (last.axis_scales(axes), now.axis_scales(axes));
-    let rotation = |m: &Rigid, s: DVec3| Rigid::new(m.rot * *axes * DMat3::from_diagonal(DVec3::ONE / s) * axes.transpose(), m.trans);
-    let turned = extrapolate_rigid(&rotation(last, from_scales), &rotation(now, to_scales), alpha, pivot).rot;
-    let scales = (to_scales + (to_scales - from_scales) * alpha)
-        .to_array()
-        .map(|v| round_to_f16(v.clamp(range.0, range.1)));
-    let lin = turned * *axes * DMat3::from_diagonal(DVec3::from_array(scales)) * axes.transpose();
+/// As [`extrapolate_rigid`], for motions with any linear part L (the affine fit's, within
+/// its stretch `range`): L steps along a straight line, then is brought back within the
+/// range ([`clamp_stretch`]), and the image of `pivot` goes on along a straight line.
+/// Affine maps form a linear space, so the straight line is the natural step; a rotation
+/// steps off rotations along it, which the clamp leaves to the fit to repair.
+pub fn extrapolate_affine(last: &Rigid, now: &Rigid, alpha: f64, pivot: DVec3, range: (f64, f64)) -> Rigid {
+    let lin = clamp_stretch(&(now.rot + (now.rot - last.rot) * alpha), range).unwrap_or(now.rot);
     let (from, to) = (last.apply(pivot), now.apply(pivot));
     Rigid::new(lin, to + (to - from) * alpha - lin * pivot)
+}
+
+/// `m` split as U·diag(σ)·Vᵀ (its singular value decomposition) with U and V rotations
+/// (determinant +1) and σ largest first; σ₃ < 0 where det m < 0. V holds the eigenvectors
+/// of mᵀm; U's columns are m·v normalised, built to be orthonormal where σ is (nearly)
+/// zero, so a flat or degenerate map still gets rotations.
+pub fn singular_parts(m: &DMat3) -> (DMat3, DVec3, DMat3) {
+    let gram = m.transpose() * *m;
+    let (values, vectors) = symmetric_eigen(gram.transpose().to_cols_array_2d());
+    let mut v = DMat3::from_cols_array_2d(&vectors).transpose();
+    if v.determinant() < 0.0 {
+        v = DMat3::from_cols(v.x_axis, v.y_axis, -v.z_axis);
+    }
+    let images = [*m * v.x_axis, *m * v.y_axis, *m * v.z_axis];
+    let any = |u: DVec3| if u.x.abs() < 0.9 { DVec3::X } else { DVec3::Y };
+    let u1 = images[0].try_normalize().unwrap_or(DVec3::X);
+    let u2 = (images[1] - u1 * u1.dot(images[1])).try_normalize().unwrap_or_else(|| u1.cross(any(u1)).normalize());
+    let u3 = u1.cross(u2);
+    let sigma = DVec3::new(u1.dot(images[0]), u2.dot(images[1]), u3.dot(images[2]));
+    debug_assert!(values[0] >= values[2]);
+    (DMat3::from_cols(u1, u2, u3), sigma, v)
+}
+
+/// `m` with each singular value clamped to `range`, U and V kept; a reflection (det m < 0)
+/// has its smallest singular value turned positive. `None` for a map that is not finite.
+pub fn clamp_stretch(m: &DMat3, range: (f64, f64)) -> Option<DMat3> {
+    if !m.is_finite() {
+        return None;
+    }
+    let (u, sigma, v) = singular_parts(m);
+    let s = sigma.to_array().map(|x| x.clamp(range.0, range.1));
+    Some(u * DMat3::from_diagonal(DVec3::from_array(s)) * v.transpose())
+}
+
+/// `x` (in 2⁻¹³..2¹⁵) as a product a·b of two float16 values, the pair whose product is
+/// nearest `x` (of equally near ones, the one with b nearest 1): a stretch the files hold.
+/// UsdSkel stores joint scales as half3, whose 11 significant bits held the stretch rounds
+/// at E_RMS 0.0021 on fox_walk where unrounded stretches reached 0.0005 (session 38): a
+/// stretch joint over a fine one multiplies two of them, and their product has 22
+/// significant bits, within 5e-7 of `x` relatively and exact in float32, so glTF stores
+/// the same number in one scale. With a = A·2^(e−10) and b = B·2⁻¹⁰ (A in 1024..2048, B in
+/// 513..=2048 integers) the product is A·B·2^(e−20), so the search is over A.
+pub fn split_to_f16_pair(x: f64) -> (f64, f64) {
+    if !x.is_finite() || x <= 0.0 {
+        return (x, 1.0);
+    }
+    let e = x.log2().floor();
+    let target = x / (e - 20.0).exp2();
+    let mut best: (f64, f64, f64) = (f64::INFINITY, 0.0, 1024.0);
+    for a in 1024..2048 {
+        let a = a as f64;
+        let b = (target / a).round().clamp(513.0, 2048.0);
+        let gap = (a * b - target).abs();
+        if gap < best.0 || (gap == best.0 && (b - 1024.0).abs() < (best.2 - 1024.0).abs()) {
+            best = (gap, a, b);
+        }
+    }
+    (best.1 * (e - 10.0).exp2(), best.2 / 1024.0)
+}
+
+/// The product of [`split_to_f16_pair`]'s pair: the nearest stretch to `x` the files hold.
+pub fn round_to_f16_pair(x: f64) -> f64 {
+    let (a, b) = split_to_f16_pair(x);
+    a * b
 }
 
 /// Eigen-decomposition of a symmetric `n×n` matrix by cyclic Jacobi rotations.
@@ -318,17 +375,20 @@ impl ProcrustesSums {
         })
     }
 
-    /// The best stretched motion `y ≈ R·U·S·Uᵀ p + t` for fixed orthonormal `axes` U
-    /// (columns) and S diagonal, each entry a float16 value within `range`, from
-    /// `alternations` rotation and stretch steps starting at `start`'s rotation and
-    /// stretch along U; `sum_ppt` = Σ a p pᵀ over the same pairs. With S fixed the best R is
-    /// the Procrustes rotation of the stretched points; with R fixed the error is a sum of
-    /// one parabola per axis, Σ_j (s_j² d_j − 2 s_j g_j) with d_j = Σ a (u_j·x)² and
-    /// g_j = Σ a (u_j·x)(R u_j·y) (x = p − p̄, y = y − ȳ), least at s_j = g_j / d_j, so the
-    /// nearest float16 value to it is the best one. Each step is exact for its unknowns, so
-    /// the result fits no worse than `start`. An axis along which the points have no
-    /// spread keeps `start`'s stretch. `None` for pairs without weight.
-    pub fn solve_stretched(&self, sum_ppt: &DMat3, axes: &DMat3, start: &Rigid, range: (f64, f64), alternations: usize) -> Option<Rigid> {
+    /// An affine motion `y ≈ R·P p + t` (R a rotation, P symmetric positive definite: any
+    /// linear map of positive determinant, in polar form), P's eigenvalues (the map's
+    /// singular values) within `range` and passed through `round`, fitted from
+    /// `start` by `alternations` pairs of steps; `None` where it fits no better than
+    /// `start` (or the pairs have no weight). `sum_ppt` = Σ a p pᵀ over the same pairs.
+    /// With R fixed the best symmetric P solves P·Cov + Cov·P = RᵀC + CᵀR (C = Σ a y xᵀ,
+    /// Cov = Σ a x xᵀ, x and y about their centroids), diagonal in Cov's eigenvectors:
+    /// P'_ij = B'_ij / (c_i + c_j). Its eigenvalues are then rounded, and with P fixed the
+    /// best R is the Procrustes rotation of the stretched points. The first P is the best
+    /// unconstrained map's polar factor. A flat support (a patch of surface) leaves P's action
+    /// along the normal free, so P gets a pull of 1e-6 of the spread towards `start`'s.
+    /// Clamping and rounding can make a map worse than `start`, hence the comparison, which
+    /// keeps every transform step from raising the error.
+    pub fn solve_affine(&self, sum_ppt: &DMat3, start: &Rigid, range: (f64, f64), round: fn(f64) -> f64, alternations: usize) -> Option<Rigid> {
         if !(self.weight > 1e-300) {
             return None;
         }
@@ -336,56 +396,75 @@ impl ProcrustesSums {
         let ybar = self.sum_y / self.weight;
         let cov = *sum_ppt - DMat3::from_cols(pbar * pbar.x, pbar * pbar.y, pbar * pbar.z) * self.weight;
         let spread = cov.x_axis.x + cov.y_axis.y + cov.z_axis.z;
-        let (pb, yb) = ([pbar.x, pbar.y, pbar.z], [ybar.x, ybar.y, ybar.z]);
-        // m[r][c] = Σ a x_r y_c.
-        let mut m = [[0.0; 3]; 3];
-        for (r, row) in m.iter_mut().enumerate() {
-            for (c, v) in row.iter_mut().enumerate() {
-                *v = self.sum_pyt[r][c] - self.weight * pb[r] * yb[c];
-            }
+        if !(spread > 0.0) {
+            return None;
         }
-        let u = [axes.x_axis, axes.y_axis, axes.z_axis];
-        let d = u.map(|uj| uj.dot(cov * uj));
-        // Σ a y (u_j·x), a vector in y's space.
-        let along = u.map(|uj| {
+        // Column r of C is Σ a x_r y.
+        let (pb, yb) = ([pbar.x, pbar.y, pbar.z], [ybar.x, ybar.y, ybar.z]);
+        let col = |r: usize| {
             DVec3::new(
-                uj.x * m[0][0] + uj.y * m[1][0] + uj.z * m[2][0],
-                uj.x * m[0][1] + uj.y * m[1][1] + uj.z * m[2][1],
-                uj.x * m[0][2] + uj.y * m[1][2] + uj.z * m[2][2],
+                self.sum_pyt[r][0] - self.weight * pb[r] * yb[0],
+                self.sum_pyt[r][1] - self.weight * pb[r] * yb[1],
+                self.sum_pyt[r][2] - self.weight * pb[r] * yb[2],
             )
-        });
-        let mut s = start.axis_scales(axes).to_array().map(round_to_f16);
-        let stretch = |s: &[f64; 3]| *axes * DMat3::from_diagonal(DVec3::from_array(*s)) * axes.transpose();
-        let unstretch = DMat3::from_diagonal(DVec3::from_array(s.map(|v| 1.0 / v)));
-        let mut rot = start.rot * *axes * unstretch * axes.transpose();
+        };
+        let c = DMat3::from_cols(col(0), col(1), col(2));
+        let (spreads, vectors) = symmetric_eigen(cov.transpose().to_cols_array_2d());
+        let e = DMat3::from_cols_array_2d(&vectors).transpose();
+        let pull = 1e-6 * spread;
+        // From the best unconstrained map (its polar factors), where it keeps orientation.
+        let best = (c + start.rot * pull) * (cov + DMat3::from_diagonal(DVec3::splat(pull))).inverse();
+        let from = if best.is_finite() && best.determinant() > 0.0 { best } else { start.rot };
+        let (u, _, v) = singular_parts(&from);
+        let mut rot = u * v.transpose();
+        let mut sym = rot.transpose() * from;
         for _ in 0..alternations {
-            let p = stretch(&s);
+            let b = e.transpose() * (rot.transpose() * c + c.transpose() * rot + sym * (2.0 * pull)) * e;
+            let cols = [0, 1, 2].map(|j| {
+                DVec3::from_array([0, 1, 2].map(|i| b.col(j)[i] / (spreads[i].max(0.0) + spreads[j].max(0.0) + 2.0 * pull)))
+            });
+            let fitted = e * DMat3::from_cols(cols[0], cols[1], cols[2]) * e.transpose();
+            let fitted = (fitted + fitted.transpose()) * 0.5;
+            if !fitted.is_finite() {
+                return None;
+            }
+            let (values, vectors) = symmetric_eigen(fitted.transpose().to_cols_array_2d());
+            let axes = DMat3::from_cols_array_2d(&vectors).transpose();
+            let scales = DVec3::from_array(values.map(|x| round(x.clamp(range.0, range.1))));
+            sym = axes * DMat3::from_diagonal(scales) * axes.transpose();
+            // Σ a (P p) yᵀ = P Σ a p yᵀ.
             let mut sum_pyt = [[0.0; 3]; 3];
             for (r, row) in sum_pyt.iter_mut().enumerate() {
-                for (c, v) in row.iter_mut().enumerate() {
-                    *v = (0..3).map(|q| p.col(q)[r] * self.sum_pyt[q][c]).sum();
+                for (cc, val) in row.iter_mut().enumerate() {
+                    *val = (0..3).map(|q| sym.col(q)[r] * self.sum_pyt[q][cc]).sum();
                 }
             }
-            let ppt = p * *sum_ppt * p;
+            let ppt = sym * *sum_ppt * sym;
             let stretched = ProcrustesSums {
                 weight: self.weight,
-                sum_p: p * self.sum_p,
+                sum_p: sym * self.sum_p,
                 sum_y: self.sum_y,
                 sum_pyt,
                 sum_pp: ppt.x_axis.x + ppt.y_axis.y + ppt.z_axis.z,
             };
             rot = stretched.solve(&rot)?.rot;
-            for j in 0..3 {
-                if d[j] > 1e-9 * spread {
-                    let fit = (rot * u[j]).dot(along[j]) / d[j];
-                    if fit.is_finite() {
-                        s[j] = round_to_f16(fit.clamp(range.0, range.1));
-                    }
-                }
+        }
+        let lin = rot * sym;
+        let new = Rigid::new(lin, ybar - lin * pbar);
+        (self.cost(sum_ppt, &new) < self.cost(sum_ppt, start)).then_some(new)
+    }
+
+    /// Σ a |L p + t − y|² less Σ a |y|² (which is the same for every motion).
+    fn cost(&self, sum_ppt: &DMat3, m: &Rigid) -> f64 {
+        let mut cross = m.trans.dot(self.sum_y);
+        for (r, row) in self.sum_pyt.iter().enumerate() {
+            for (c, v) in row.iter().enumerate() {
+                cross += m.rot.col(r)[c] * v;
             }
         }
-        let lin = rot * stretch(&s);
-        Some(Rigid::new(lin, ybar - lin * pbar))
+        let quad = m.rot * *sum_ppt * m.rot.transpose();
+        let spread = quad.x_axis.x + quad.y_axis.y + quad.z_axis.z;
+        spread + 2.0 * m.trans.dot(m.rot * self.sum_p) + self.weight * m.trans.length_squared() - 2.0 * cross
     }
 }
 
@@ -740,97 +819,74 @@ mod tests {
         DMat3::from_quat(DQuat::from_axis_angle(DVec3::new(0.3, 1.0, -0.6).normalize(), 0.9))
     }
 
-    #[test]
-    fn a_stretched_motion_separates_into_stretch_rotation_and_inverse() {
-        let q = DQuat::from_axis_angle(DVec3::new(1.0, 2.0, -0.5).normalize(), 0.7);
-        let r = Rigid::from_quat_trans(q, DVec3::new(0.3, -1.0, 2.0));
-        let u = some_axes();
-        let scales = DVec3::new(1.25, 0.75, 1.0);
-        let s = Rigid::new(r.rot * u * DMat3::from_diagonal(scales) * u.transpose(), r.trans);
-        assert!(s.axis_scales(&u).abs_diff_eq(scales, 1e-12));
-        assert!(r.axis_scales(&u).abs_diff_eq(DVec3::ONE, 1e-12));
-        assert!(!s.is_rotation() && r.is_rotation());
-        // A joint's node carries R·U·S: its rotation is R·U.
-        let node = Rigid::new(s.rot * u, s.trans);
-        let want = q * DQuat::from_mat3(&u);
-        assert!(node.quat().abs_diff_eq(want, 1e-12) || node.quat().abs_diff_eq(-want, 1e-12));
-        let id = s.compose(&s.inverse());
-        assert!(id.rot.abs_diff_eq(DMat3::IDENTITY, 1e-12));
-        assert!(id.trans.length() < 1e-12);
-        // A rotation's inverse is still its transpose, bit for bit.
-        assert_eq!(r.inverse().rot, r.rot.transpose());
+    /// A motion that stretches along axes that are not its rotation's: a shear as well.
+    fn sheared(angle: f64, scales: DVec3, trans: DVec3) -> Rigid {
+        let r = DMat3::from_quat(DQuat::from_axis_angle(DVec3::new(0.3, 1.0, -0.2).normalize(), angle));
+        let v = some_axes();
+        Rigid::new(r * DMat3::from_diagonal(scales) * v.transpose(), trans)
     }
 
     #[test]
-    fn a_stretched_motion_extrapolates_its_rotation_stretch_and_pivot() {
-        let u = some_axes();
-        let axis = DVec3::new(0.3, 1.0, -0.2).normalize();
-        let motion = |angle: f64, scales: DVec3, trans: DVec3| {
-            Rigid::new(
-                DMat3::from_quat(DQuat::from_axis_angle(axis, angle)) * u * DMat3::from_diagonal(scales) * u.transpose(),
-                trans,
-            )
-        };
-        let last = motion(0.1, DVec3::new(1.0, 1.125, 0.875), DVec3::new(0.0, 1.0, 0.0));
-        let now = motion(0.25, DVec3::new(1.0, 1.25, 0.75), DVec3::new(0.5, 1.0, 0.0));
+    fn singular_parts_rebuild_the_map_from_two_rotations() {
+        let m = sheared(0.7, DVec3::new(1.25, 0.75, 1.5), DVec3::ZERO).rot;
+        let (u, s, v) = singular_parts(&m);
+        assert!((u * DMat3::from_diagonal(s) * v.transpose() - m).abs_diff_eq(DMat3::ZERO, 1e-12));
+        assert!((u.determinant() - 1.0).abs() < 1e-12 && (v.determinant() - 1.0).abs() < 1e-12);
+        assert!((u.transpose() * u).abs_diff_eq(DMat3::IDENTITY, 1e-12));
+        assert!(s.abs_diff_eq(DVec3::new(1.5, 1.25, 0.75), 1e-12), "{s:?}");
+        // A flat map still gets rotations, and a reflection a negative last value.
+        let flat = DMat3::from_diagonal(DVec3::new(2.0, 0.0, 0.0));
+        let (u, s, v) = singular_parts(&flat);
+        assert!((u.determinant() - 1.0).abs() < 1e-12 && (u * DMat3::from_diagonal(s) * v.transpose() - flat).abs_diff_eq(DMat3::ZERO, 1e-12));
+        let mirror = DMat3::from_diagonal(DVec3::new(1.0, 1.0, -1.0));
+        assert!(singular_parts(&mirror).1.z < 0.0);
+        // A rotation's stretch is exactly 1; a sheared motion's is its scales, as float16.
+        assert_eq!(Rigid::new(some_axes(), DVec3::ONE).stretch(), DVec3::ONE);
+        let s = sheared(0.2, DVec3::new(1.1, 0.9, 1.0), DVec3::ZERO).stretch();
+        assert_eq!(s, DVec3::new(round_to_f16_pair(1.1), 1.0, round_to_f16_pair(0.9)));
+    }
+
+    #[test]
+    fn an_affine_motion_extrapolates_its_map_and_pivot_within_the_range() {
+        let last = sheared(0.1, DVec3::new(1.0, 1.125, 0.875), DVec3::new(0.0, 1.0, 0.0));
+        let now = sheared(0.1, DVec3::new(1.0, 1.25, 0.75), DVec3::new(0.5, 1.0, 0.0));
         let pivot = DVec3::new(1.0, -2.0, 0.5);
-        let next = extrapolate_stretched(&last, &now, &u, 1.0, pivot, (0.5, 2.0));
-        // The rotation turns on by its step, each stretch goes on along its line, and the
-        // pivot's image along its own.
-        let want = motion(0.4, DVec3::new(1.0, 1.375, 0.625), DVec3::ZERO);
+        let next = extrapolate_affine(&last, &now, 1.0, pivot, (0.5, 2.0));
+        let want = sheared(0.1, DVec3::new(1.0, 1.375, 0.625), DVec3::ZERO);
         assert!((next.rot - want.rot).abs_diff_eq(DMat3::ZERO, 1e-12), "{:?}", next.rot);
         assert!((next.apply(pivot) - (2.0 * now.apply(pivot) - last.apply(pivot))).length() < 1e-12);
-        // Within the range, as float16 values.
-        let far = extrapolate_stretched(&last, &now, &u, 8.0, pivot, (0.5, 2.0));
-        let s = far.axis_scales(&u);
-        assert!((s - DVec3::new(1.0, 2.0, 0.5)).length() < 1e-12, "{s:?}");
+        // Far out, every singular value stays within the range, as a float16 value.
+        let far = extrapolate_affine(&last, &now, 8.0, pivot, (0.5, 2.0));
+        let s = singular_parts(&far.rot).1;
+        // (The straight line gives 1, 2.25 and −0.25: the last a reflection.)
+        assert!((s - DVec3::new(2.0, 1.0, 0.5)).length() < 1e-12, "{s:?}");
     }
 
     #[test]
-    fn the_stretch_fit_recovers_a_stretched_motion() {
-        let q = DQuat::from_axis_angle(DVec3::new(0.2, -1.0, 0.4).normalize(), 1.1);
-        let u = some_axes();
-        // float16 values, so the fit can be exact.
-        let scales = DVec3::new(0.8125, 1.25, 1.0625);
-        let truth = Rigid::new(
-            DMat3::from_quat(q) * u * DMat3::from_diagonal(scales) * u.transpose(),
-            DVec3::new(1.0, 2.0, 3.0),
-        );
+    fn the_affine_fit_recovers_a_sheared_motion_and_never_fits_worse_than_its_start() {
+        // float16 scales, so the fit can be exact.
+        let truth = sheared(1.1, DVec3::new(0.8125, 1.25, 1.0625), DVec3::new(1.0, 2.0, 3.0));
+        let point = |i: usize| DVec3::new((i as f64 * 0.7).sin(), (i as f64 * 1.3).cos(), i as f64 * 0.1);
         let mut sums = ProcrustesSums::default();
         let mut ppt = DMat3::ZERO;
         for i in 0..20 {
-            let p = DVec3::new((i as f64 * 0.7).sin(), (i as f64 * 1.3).cos(), i as f64 * 0.1);
-            let a = 1.0 + 0.1 * i as f64;
+            let (p, a) = (point(i), 1.0 + 0.1 * i as f64);
             sums.add(a, p, truth.apply(p));
             ppt += DMat3::from_cols(p * p.x, p * p.y, p * p.z) * a;
         }
-        let err = |m: &Rigid| -> f64 {
-            (0..20)
-                .map(|i| {
-                    let p = DVec3::new((i as f64 * 0.7).sin(), (i as f64 * 1.3).cos(), i as f64 * 0.1);
-                    (1.0 + 0.1 * i as f64) * (m.apply(p) - truth.apply(p)).length_squared()
-                })
-                .sum()
-        };
         let rigid = sums.solve(&DMat3::IDENTITY).unwrap();
-        let mut fit = rigid;
-        let mut last = err(&rigid);
-        for _ in 0..30 {
-            fit = sums.solve_stretched(&ppt, &u, &fit, (0.5, 2.0), 2).unwrap();
-            let e = err(&fit);
-            assert!(e <= last * (1.0 + 1e-12) + 1e-24, "the error rose: {last} → {e}");
-            last = e;
-        }
-        assert!(fit.axis_scales(&u).abs_diff_eq(scales, 1e-9), "{:?}", fit.axis_scales(&u));
-        assert!((fit.rot - truth.rot).abs_diff_eq(DMat3::ZERO, 1e-9));
+        let fit = sums.solve_affine(&ppt, &rigid, (0.5, 2.0), round_to_f16_pair, 2).unwrap();
+        assert!((fit.rot - truth.rot).abs_diff_eq(DMat3::ZERO, 1e-9), "{:?}", fit.rot);
         assert!((fit.trans - truth.trans).length() < 1e-9);
-        // Every scale it gives is a float16 value, within the range.
-        let clamped = sums.solve_stretched(&ppt, &u, &rigid, (0.875, 1.125), 3).unwrap();
-        for s in clamped.axis_scales(&u).to_array() {
+        // From the answer itself there is nothing better.
+        assert!(sums.solve_affine(&ppt, &fit, (0.5, 2.0), round_to_f16_pair, 2).is_none());
+        // Clamped, every singular value is a float16 value within the range.
+        let clamped = sums.solve_affine(&ppt, &rigid, (0.875, 1.125), 2).unwrap();
+        for s in singular_parts(&clamped.rot).1.to_array() {
             assert!((0.875 - 1e-12..=1.125 + 1e-12).contains(&s), "{s}");
             assert!((round_to_f16(s) - s).abs() < 1e-12, "{s}");
         }
         // Points without weight have no fit.
-        assert!(ProcrustesSums::default().solve_stretched(&ppt, &u, &rigid, (0.5, 2.0), 1).is_none());
+        assert!(ProcrustesSums::default().solve_affine(&ppt, &rigid, (0.5, 2.0)).is_none());
     }
 }

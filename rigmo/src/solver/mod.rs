@@ -935,11 +935,6 @@ fn finish(
     };
     report.scale_limit = scale_rounds;
     let mut bind_rest = refined.rest;
-    let axes = if scale_rounds > 0 {
-        transforms::stretch_axes(&Sequence { rest: &bind_rest, ..*seq }, &state.influences, &state.world, state.k)
-    } else {
-        vec![glam::DMat3::IDENTITY; state.k]
-    };
     let scaled = scale::refine(
         seq,
         &mut bind_rest,
@@ -947,7 +942,6 @@ fn finish(
         &mut state.influences,
         &mut state.world,
         state.k,
-        &axes,
         rounds > 0,
         refined.err,
         scale_rounds,
@@ -956,19 +950,22 @@ fn finish(
     );
     report.scale_iterations = scaled.rounds;
     let bind = Sequence { rest: &bind_rest, ..*seq };
-    let err = scale::drop_small_scales(&bind, &state.influences, &mut state.world, state.k, &axes, scaled.err);
+    let err = scale::drop_small_scales(&bind, &state.influences, &mut state.world, state.k, scaled.err);
+    let err = if scaled.rounds > 0 {
+        transforms::round_stretches(&bind, &state.influences, &mut state.world, state.k)
+    } else {
+        err
+    };
     report.scale_e_rms = crate::metrics::e_rms_from_sum(err, seq.vertices, seq.frame_count, diag);
     let moved = bind_rest.iter().zip(seq.rest).map(|(a, b)| (*a - *b).length()).fold(0.0, f64::max);
     report.rest_moved = if diag > 0.0 { moved / diag } else { 0.0 };
     let (influences, world, kept) = prune(state.influences, state.world, state.k, seq.frame_count);
-    let kept_axes = kept.iter().map(|&b| axes[b]).collect();
     let kept = kept.len();
     report.bones_used = kept;
     report.bones_pruned = k_req - kept.min(k_req);
     let bones = fit_gaussians(&bind_rest, &influences, kept, diag);
     let root = root_track(seq);
     let mut rig = Rig::from_world_tracks(bones, influences, root, &world);
-    rig.set_axes(kept_axes);
     report.scaled_bones = rig.scaled_bones();
     if refined.rounds > 0 || bind_rest.as_slice() != seq.rest {
         rig.rest = Some(bind_rest);
@@ -999,25 +996,21 @@ pub fn quantize_rig(seq: &Sequence, rig: Rig, scale: u32, sweeps: usize) -> Rig 
         rest: rig.bind_pose(seq.rest),
         ..*seq
     };
-    // Bones with scale tracks are refitted as the stretch rounds fit them, along the same
-    // axes, the others rigidly.
-    let stretch: Vec<Option<glam::DMat3>> = kept.iter().map(|&b| rig.is_scaled(b).then_some(rig.axes[b])).collect();
-    let axes: Vec<glam::DMat3> = kept.iter().map(|&b| rig.axes[b]).collect();
-    let scaled = stretch.iter().any(|m| m.is_some());
+    // Stretched bones are refitted as the stretch rounds fit them, the others rigidly.
+    let stretch: Vec<bool> = kept.iter().map(|&b| rig.is_scaled(b)).collect();
+    let scaled = stretch.iter().any(|&m| m);
     for _ in 0..sweeps {
         if scaled {
-            transforms::update_scaled(&bind, &influences, &mut world, k, &stretch);
+            transforms::update_scaled(&bind, &influences, &mut world, k, &stretch, crate::math::round_to_f16_pair);
         } else {
             transforms::update(&bind, &influences, &mut world, k);
         }
     }
     let rest = rig.rest.clone();
-    let mut out = Rig {
+    Rig {
         rest,
         ..Rig::from_world_tracks(bones, influences, rig.root, &world)
-    };
-    out.set_axes(axes);
-    out
+    }
 }
 
 /// Solves from given initial weights (for example the RigMo network's Gaussian skinning)
@@ -1302,9 +1295,9 @@ struct Momentum {
     last: Option<Vec<Rigid>>,
     alpha: f64,
     max: f64,
-    /// Each bone's stretch axes [K] where the tracks are stretched motions
-    /// ([`transforms::extrapolate`]); none for rigid ones.
-    stretch: Option<Vec<glam::DMat3>>,
+    /// Whether the tracks are affine motions ([`transforms::extrapolate`]) rather than
+    /// rigid ones.
+    affine: bool,
 }
 
 impl Momentum {
@@ -1313,14 +1306,14 @@ impl Momentum {
             last: None,
             alpha: max,
             max,
-            stretch: None,
+            affine: false,
         }
     }
 
-    /// For tracks stretched along each bone's `axes` [K] ([`scale::refine`]).
-    fn stretched(max: f64, axes: &[glam::DMat3]) -> Self {
+    /// For affine tracks ([`scale::refine`]).
+    fn affine(max: f64) -> Self {
         Momentum {
-            stretch: Some(axes.to_vec()),
+            affine: true,
             ..Momentum::new(max)
         }
     }
@@ -1334,7 +1327,7 @@ impl Momentum {
     fn extrapolate(&mut self, seq: &Sequence, influences: &[Influences], world: &mut Vec<Rigid>, k: usize) -> bool {
         match self.last.take() {
             Some(last) if self.alpha > 0.0 => {
-                *world = transforms::extrapolate(seq.rest, influences, &last, world, k, self.alpha, self.stretch.as_deref());
+                *world = transforms::extrapolate(seq.rest, influences, &last, world, k, self.alpha, self.affine);
                 true
             }
             _ => false,

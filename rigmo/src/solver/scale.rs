@@ -1,18 +1,20 @@
-//! The stretch rounds: after the bind-pose rounds, each bone's per-frame motion may also
-//! stretch along three fixed axes of its own ([`transforms::stretch_axes`]), fitted with
-//! the weights ([`transforms::update_scaled`]).
+//! The stretch rounds: after the bind-pose rounds, each bone's per-frame motion may be any
+//! affine map the files can hold, fitted with the weights ([`transforms::update_scaled`]).
 //!
 //! Linear blend skinning with rigid bones cannot follow a bulging muscle, a squashing soft
 //! body or a morph that swells a region: the bones around it can only blend rigid
 //! motions. glTF 2.0 and UsdSkel both animate a joint's scale, and every client skins with
-//! the joint's full matrix. A joint's scale acts along the joint's own axes, so with the
-//! bone's axes as its bind orientation a per-axis scale per frame is exactly a stretch
-//! along them: the 3 numbers of the scale key glTF stores for a uniform scale too. Each
-//! scale is a float16 value (UsdSkel's half3 joint scales hold it exactly, so USD and glTF
-//! play the same rig); bones whose stretch gains too little keep exactly 1 in every frame,
-//! and the writers give only the others a scale track.
+//! the joints' full matrices, parents' included. A node's scale acts along the node's own
+//! axes, so a bone written as a joint (rotation W) under a node of its own (translation,
+//! rotation U, scale σ) moves by T·U·diag(σ)·W: with W = Vᵀ, any linear map of positive
+//! determinant through its singular value decomposition, stretch axes turning from frame
+//! to frame included. Each singular value is a float16 value (UsdSkel's half3 joint scales
+//! hold it exactly, so USD and glTF play the same rig); bones whose stretch gains too
+//! little keep rigid motions, and the writers give only the others the second node.
+//! Against v0.23.0's stretch along three fixed axes per bone, with the same rounds,
+//! E_RMS fell to 0.25× on fox_walk and 0.30× on fox_run (session 38).
 //!
-//! Shapes: frames [T, N], world [T, K], axes [K] (i = vertex, t = frame, k = bone).
+//! Shapes: frames [T, N], world [T, K] (i = vertex, t = frame, k = bone).
 
 use super::{transforms, weights, Sequence, SolverConfig};
 use crate::math::Rigid;
@@ -27,7 +29,7 @@ pub struct Refined {
 }
 
 /// Alternates bind-pose steps (where `move_rest`, held near the first frame by
-/// [`DRIFT_COST`]), stretched transform steps (each bone along its `axes` [K]) and weight
+/// [`DRIFT_COST`]), affine transform steps and weight
 /// steps (in one round of every [`super::rest::ROUNDS_PER_WEIGHT_STEP`], from the first),
 /// from the bind pose `rest`, at most `rounds` times, stopping where a round gains less
 /// than [`super::rest::rest_tolerance`] (relative) for `cfg.patience` rounds in a row, as
@@ -36,7 +38,7 @@ pub struct Refined {
 /// bind-pose step is the same least squares for any linear bone motion). The bind pose
 /// the rigid rounds found suits rigid bones: moved on with the stretches, E_RMS fell a
 /// further 0.90× in geometric mean on five shared sequences for 1.35× the time (session
-/// 36). With `cfg.scale_extrapolation` above 0 each round first carries the stretched
+/// 36). With `cfg.scale_extrapolation` above 0 each round first carries the affine
 /// tracks along their last round's step ([`super::Momentum`]); a round that ends worse
 /// than it started is undone (bind pose, weights and tracks) and is no stall. `rest`,
 /// `influences` and `world` end at the best rig; `err` is the error they start at. An
@@ -49,7 +51,6 @@ pub fn refine(
     influences: &mut Vec<Influences>,
     world: &mut Vec<Rigid>,
     k: usize,
-    axes: &[DMat3],
     move_rest: bool,
     err: f64,
     rounds: usize,
@@ -60,8 +61,8 @@ pub fn refine(
     let (mut inf, mut wor) = (influences.clone(), world.clone());
     let e_rms = |err: f64| crate::metrics::e_rms_from_sum(err, seq.vertices, seq.frame_count, diag);
     let mut stalls = super::rest::Stalls::new(cfg, seq);
-    let stretch: Vec<Option<DMat3>> = axes.iter().map(|&u| Some(u)).collect();
-    let mut momentum = super::Momentum::stretched(cfg.scale_extrapolation, axes);
+    let scaled = vec![true; k];
+    let mut momentum = super::Momentum::affine(cfg.scale_extrapolation);
     // The bind pose of (inf, wor), and their Σ|v − v̂|²: what an undone round goes back to.
     let mut now = rest.clone();
     let mut err_now = err;
@@ -83,7 +84,7 @@ pub fn refine(
         if best.rounds.is_multiple_of(super::rest::ROUNDS_PER_WEIGHT_STEP) {
             weights::update(&at, &wor, k, cfg, &mut inf);
         }
-        let mut e = transforms::update_scaled(&at, &inf, &mut wor, k, &stretch);
+        let mut e = transforms::update_scaled(&at, &inf, &mut wor, k, &scaled, |x| x);
         let undone = momentum.end_round(start, e, err_now, &mut wor, &mut inf);
         if undone {
             e = err_now;
@@ -137,50 +138,58 @@ pub const DRIFT_COST: f64 = 1000.0;
 /// (session 35, `rigmo convert` at the defaults).
 pub const SCALE_GAIN_PER_SHARE: f64 = 1.0;
 
-/// The share of the rig's numbers one scale track adds: T of about 7 per vertex (bind
-/// position and weights) and 7 per bone and frame (translation and rotation). What a file
-/// stores per number differs little between them (float32 mostly), so this is about the
-/// share of the file too.
+/// The share of the rig's numbers one bone's stretch adds: 7 per frame (its node's scale
+/// and the joint's rotation under it) of about 7 per vertex (bind position and weights)
+/// and 7 per bone and frame (translation and rotation). What a file stores per number
+/// differs little between them (float32 mostly), so this is about the share of the file
+/// too.
 pub fn track_share(vertices: usize, frames: usize, bones: usize) -> f64 {
-    frames as f64 / (7.0 * vertices as f64 + 7.0 * (bones * frames) as f64).max(1.0)
+    frames as f64 / (vertices as f64 + (bones * frames) as f64).max(1.0)
 }
 
-/// Sets to 1 the scales of bones whose scale track lowers Σ|v − v̂|² by less than
-/// [`SCALE_GAIN_PER_SHARE`] × [`track_share`] of `err` (each bone with the others held,
-/// its rotation kept and its translation refitted for no stretch), and returns the error
-/// after (summed again over the vertices where a track was dropped, as the bones'
-/// supports overlap). A track costs 12 bytes a frame in the file whatever it gains: on
-/// sydney_md2, whose error is mostly its 8-bit vertex noise, every one of 48 bones took a
-/// uniform scale for 0.970× the E_RMS and 1.38× the .glb. With the weights, the rotation
-/// and the other bones fixed, a bone's error is one parabola per axis j with curvature
-/// d_j = Σ_i w_i² (u_j·(p_i − p̄))² (p̄ the w²-weighted centroid, the same in every
-/// frame), least at the fitted s_tj, so no stretch costs Σ_t Σ_j d_j (s_tj − 1)² (to the
-/// float16 rounding of s_tj), and the translation for it moves by (L_t − R_t)·p̄.
-/// Refitting the rotation too could only lower that cost, so a kept track may gain a
-/// little less than the rule asks.
-pub fn drop_small_scales(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, axes: &[DMat3], err: f64) -> f64 {
+/// Makes rigid the motions of bones whose stretch lowers Σ|v − v̂|² by less than
+/// [`SCALE_GAIN_PER_SHARE`] × [`track_share`] of `err` (each bone with the others held),
+/// and returns the error after (summed again over the vertices where a bone was made
+/// rigid, as the bones' supports overlap). A stretched bone costs 28 bytes a frame in the
+/// file whatever it gains: on sydney_md2, whose error is mostly its 8-bit vertex noise,
+/// every one of 48 bones took a uniform scale for 0.970× the E_RMS and 1.38× the .glb
+/// (session 35). A bone's map L is replaced by its nearest rotation R = U·Vᵀ (the polar
+/// factor) and its translation moved so that the w²-weighted centroid p̄ of its support
+/// lands where it did; with the weights and the other bones fixed and L the bone's best
+/// map, that costs Σ_t Σ_i w_i² |(L_t − R_t)(p_i − p̄)|² = Σ_t tr((L_t − R_t) C (L_t − R_t)ᵀ),
+/// C the support's centred moment (the first-order term vanishes at the best map).
+/// Refitting the rotation could only lower that cost, so a kept stretch may gain a little
+/// less than the rule asks.
+pub fn drop_small_scales(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, err: f64) -> f64 {
     let frames = seq.frame_count;
     let share = SCALE_GAIN_PER_SHARE * track_share(seq.vertices, frames, k);
     let support = transforms::supports(influences, k);
     let mut dropped = false;
     for (b, sup) in support.iter().enumerate() {
-        let Some((centroid, curvature)) = transforms::SupportMoments::new(seq.rest, sup).axis_spreads(&axes[b]) else {
+        let Some((centroid, moment)) = transforms::SupportMoments::new(seq.rest, sup).centred_moment() else {
             continue;
         };
-        let scales: Vec<DVec3> = (0..frames)
-            .map(|t| DVec3::from_array(world[t * k + b].axis_scales(&axes[b]).to_array().map(crate::math::round_to_f16)))
+        let rigid: Vec<DMat3> = (0..frames)
+            .map(|t| {
+                let (u, _, v) = crate::math::singular_parts(&world[t * k + b].rot);
+                u * v.transpose()
+            })
             .collect();
-        if scales.iter().all(|&s| s == DVec3::ONE) {
+        if (0..frames).all(|t| world[t * k + b].stretch() == DVec3::ONE) {
             continue;
         }
-        let cost: f64 = scales.iter().map(|s| ((*s - DVec3::ONE) * (*s - DVec3::ONE)).dot(curvature)).sum();
+        let cost: f64 = (0..frames)
+            .map(|t| {
+                let d = world[t * k + b].rot - rigid[t];
+                let m = d * moment * d.transpose();
+                m.x_axis.x + m.y_axis.y + m.z_axis.z
+            })
+            .sum();
         if cost >= share * err {
             continue;
         }
-        for (t, s) in scales.iter().enumerate() {
+        for (t, rot) in rigid.into_iter().enumerate() {
             let m = &mut world[t * k + b];
-            let unstretch = axes[b] * DMat3::from_diagonal(DVec3::ONE / *s) * axes[b].transpose();
-            let rot = m.rot * unstretch;
             *m = Rigid::new(rot, m.trans + (m.rot - rot) * centroid);
         }
         dropped = true;

@@ -73,12 +73,11 @@ impl SupportMoments {
         Some((centroid, (self.pp - self.w2 * centroid.length_squared()).max(0.0)))
     }
 
-    /// The centroid p̄ (as [`SupportMoments::centroid_and_spread`]) and the spread along
-    /// each of the orthonormal `axes` (columns): d_j = Σ w² (u_j·(p − p̄))².
-    pub(super) fn axis_spreads(&self, axes: &DMat3) -> Option<(DVec3, DVec3)> {
+    /// The centroid p̄ (as [`SupportMoments::centroid_and_spread`]) and the centred moment
+    /// Σ w² (p − p̄)(p − p̄)ᵀ.
+    pub(super) fn centred_moment(&self) -> Option<(DVec3, DMat3)> {
         let (centroid, cov, _) = self.centred()?;
-        let d = [axes.x_axis, axes.y_axis, axes.z_axis].map(|u| u.dot(cov * u).max(0.0));
-        Some((centroid, DVec3::from_array(d)))
+        Some((centroid, cov))
     }
 
     /// The centroid p̄, the centred moment Σ w² (p − p̄)(p − p̄)ᵀ and the spread (its
@@ -220,112 +219,50 @@ pub fn update(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k:
     step(seq, influences, world, k, None)
 }
 
-/// The smallest and largest stretch [`update_scaled`] gives a bone along an axis. A
-/// bone's stretch stands in for what its rigid motion and blends cannot follow (a bulge, a
-/// squash); fitted freely as a uniform scale from v0.20.0's rigs of fox_run, morphsphere
-/// and a soft body, the scales stayed within 0.89..1.15 (session 35), so this only keeps a
-/// bone whose support nearly vanishes along an axis from collapsing or exploding.
+/// The smallest and largest stretch (singular value of a bone's linear map)
+/// [`update_scaled`] gives a bone. A bone's stretch stands in for what its rigid motion and
+/// blends cannot follow (a bulge, a squash); fitted freely as a uniform scale from
+/// v0.20.0's rigs of fox_run, morphsphere and a soft body, the scales stayed within
+/// 0.89..1.15 (session 35), so this only keeps a bone whose support nearly vanishes along
+/// an axis from collapsing or exploding.
 pub const SCALE_RANGE: (f64, f64) = (0.5, 2.0);
 
-/// Rotation and stretch steps per bone update in [`update_scaled`]
-/// ([`crate::math::ProcrustesSums::solve_stretched`]). Each update starts from the bone's
-/// last motion, so the alternation goes on across sweeps and rounds: 1 gave the same
-/// E_RMS and time to within 1% on five shared sequences (session 36, `rigmo convert` at
-/// the defaults).
+/// Pairs of stretch and rotation steps per bone update in [`update_scaled`]
+/// ([`crate::math::ProcrustesSums::solve_affine`]). Each update starts from the bone's last
+/// motion, so the alternation goes on across sweeps and rounds; v0.23.0's fit along fixed
+/// axes gave the same E_RMS and time to within 1% with 1 or 2 (session 36).
 pub const STRETCH_ALTERNATIONS: usize = 2;
 
-/// As [`update`], but a bone with axes in `stretch` [K] moves by the best stretched
-/// motion R·U·S·Uᵀ p + t for its fixed orthonormal axes U (S diagonal, each entry the
-/// float16 value USD's half3 joint scales hold exactly, within [`SCALE_RANGE`]); the
-/// others stay rigid. Each update is exact for its rotation and for its stretch in turn,
-/// from the bone's last motion, so it never raises the error.
-pub fn update_scaled(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, stretch: &[Option<DMat3>]) -> f64 {
-    step(seq, influences, world, k, Some(stretch))
+/// As [`update`], but a bone marked in `scaled` [K] moves by the best affine motion L p + t
+/// with L's singular values within [`SCALE_RANGE`], each passed through `round`
+/// ([`crate::math::round_to_f16_pair`] for what the files hold; the stretch rounds leave
+/// them unrounded until their end, [`round_stretches`]) and det L > 0
+/// ([`crate::math::ProcrustesSums::solve_affine`]); the others stay rigid. Each update is
+/// kept only where it fits better than the bone's last motion, so it never raises the
+/// error.
+pub fn update_scaled(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, scaled: &[bool], round: fn(f64) -> f64) -> f64 {
+    step(seq, influences, world, k, Some((scaled, round)))
 }
 
-/// [K] stretch axes for [`update_scaled`]: for each bone, the orthonormal axes (columns,
-/// determinant +1) along which the best affine motions of its support stretch most over
-/// the frames. Per frame, the affine map A that best moves the bone's support onto what the
-/// other bones leave unexplained (the transform step's own target) is split into a
-/// rotation and its symmetric stretch P = (AᵀA)^½; the axes are the eigenvectors of
-/// Σ_t (P_t − I)², the directions in which the bone's stretch departs most from none.
-/// Thin supports (a patch of surface) leave the normal direction nearly free, so A is
-/// fitted with a small pull (1e-6 of the spread) towards no stretch there. A bone that
-/// stretches nowhere, or has no support, gets the identity.
-pub fn stretch_axes(seq: &Sequence, influences: &[Influences], world: &[Rigid], k: usize) -> Vec<DMat3> {
-    let support = supports(influences, k);
-    let moments: Vec<SupportMoments> = support.iter().map(|sup| SupportMoments::new(seq.rest, sup)).collect();
-    // Σ_b a x xᵀ about the centroid, regularised, and its inverse: frame-independent.
-    let inverses: Vec<Option<DMat3>> = moments
-        .iter()
-        .map(|m| {
-            let (_, cov, spread) = m.centred()?;
-            (spread > 0.0).then(|| (cov + DMat3::from_diagonal(DVec3::splat(1e-6 * spread))).inverse())
-        })
-        .collect();
-    let per_frame: Vec<Vec<DMat3>> = world
-        .par_chunks(k)
-        .enumerate()
-        .map(|(t, frame)| {
-            let mut sums = vec![ProcrustesSums::default(); k];
-            for (i, inf) in influences.iter().enumerate() {
-                let p = seq.rest[i];
-                let mut recon = DVec3::ZERO;
-                for (b, w) in inf.iter() {
-                    recon += w * frame[b as usize].apply(p);
-                }
-                let r = seq.pos(t, i) - recon;
-                for (b, w) in inf.iter() {
-                    if w > 0.0 {
-                        sums[b as usize].add(w * w, p, frame[b as usize].apply(p) + r / w);
-                    }
-                }
-            }
-            sums.iter()
-                .zip(&inverses)
-                .map(|(s, inv)| match inv {
-                    Some(inv) if s.weight > 0.0 => {
-                        let (pbar, ybar) = (s.sum_p / s.weight, s.sum_y / s.weight);
-                        // C = Σ a y xᵀ (x, y about their centroids): column c is Σ a x_c y.
-                        let cols = [0, 1, 2].map(|c| {
-                            DVec3::new(
-                                s.sum_pyt[c][0] - s.weight * pbar[c] * ybar.x,
-                                s.sum_pyt[c][1] - s.weight * pbar[c] * ybar.y,
-                                s.sum_pyt[c][2] - s.weight * pbar[c] * ybar.z,
-                            )
-                        });
-                        let affine = DMat3::from_cols(cols[0], cols[1], cols[2]) * *inv;
-                        let gram = affine.transpose() * affine;
-                        let (values, vectors) = crate::math::symmetric_eigen(gram.transpose().to_cols_array_2d());
-                        let v = DMat3::from_cols_array_2d(&vectors).transpose();
-                        let root = DMat3::from_diagonal(DVec3::from_array(values.map(|x| x.max(0.0).sqrt())));
-                        let excess = v * root * v.transpose() - DMat3::IDENTITY;
-                        excess * excess
-                    }
-                    _ => DMat3::ZERO,
-                })
-                .collect()
-        })
-        .collect();
-    (0..k)
-        .map(|b| {
-            // Summed in frame order, so the axes do not depend on the thread count.
-            let total = per_frame.iter().fold(DMat3::ZERO, |acc, f| acc + f[b]);
-            if !(total.to_cols_array().iter().map(|v| v.abs()).sum::<f64>() > 0.0) {
-                return DMat3::IDENTITY;
-            }
-            let (_, vectors) = crate::math::symmetric_eigen(total.transpose().to_cols_array_2d());
-            let u = DMat3::from_cols_array_2d(&vectors).transpose();
-            if u.determinant() < 0.0 {
-                DMat3::from_cols(u.x_axis, u.y_axis, -u.z_axis)
-            } else {
-                u
-            }
-        })
-        .collect()
+/// Rounds every stretch of `world` [T, K] to the nearest one the files hold
+/// ([`crate::math::round_to_f16_pair`]; U and V kept, each bone's motion moved so that its
+/// weighted rest centroid lands where it did) and returns Σ|v − v̂|² after. The stretch
+/// rounds fit unrounded stretches, which they can improve by any amount; the rounding
+/// moves each by at most 5e-7 of itself.
+pub fn round_stretches(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize) -> f64 {
+    let (_, centroids) = super::weighted_centroids(seq.rest, influences, k);
+    for (j, m) in world.iter_mut().enumerate() {
+        if m.is_rotation() {
+            continue;
+        }
+        let (u, sigma, v) = crate::math::singular_parts(&m.rot);
+        let lin = u * DMat3::from_diagonal(DVec3::from_array(sigma.to_array().map(crate::math::round_to_f16_pair))) * v.transpose();
+        *m = Rigid::new(lin, m.trans + (m.rot - lin) * centroids[j % k]);
+    }
+    total_error(seq, influences, world, k)
 }
 
-fn step(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, stretch: Option<&[Option<DMat3>]>) -> f64 {
+fn step(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, scaled: Option<(&[bool], fn(f64) -> f64)>) -> f64 {
     let support = supports(influences, k);
     let moments: Vec<SupportMoments> = support.iter().map(|sup| SupportMoments::new(seq.rest, sup)).collect();
     let pairs = OverlapMoments::new(seq.rest, influences, &support);
@@ -372,9 +309,9 @@ fn step(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize
                         }
                     }
                     let sums = moments[b].sums(&old, wr, &wprt);
-                    let new = match stretch.and_then(|s| s[b].as_ref()) {
-                        Some(axes) => sums.solve_stretched(&moments[b].ppt, axes, &old, SCALE_RANGE, STRETCH_ALTERNATIONS),
-                        None => sums.solve(&old.rot),
+                    let new = match scaled {
+                        Some((marked, round)) if marked[b] => sums.solve_affine(&moments[b].ppt, &old, SCALE_RANGE, round, STRETCH_ALTERNATIONS),
+                        _ => sums.solve(&old.rot),
                     };
                     let Some(new) = new else {
                         continue;
@@ -429,24 +366,19 @@ fn frame_error(seq: &Sequence, influences: &[Influences], frame: &[Rigid], t: us
 
 /// The tracks `now` carried `alpha` times further along their step from `last` (both
 /// [T, K]), each bone about its weighted rest centroid: as rigid motions
-/// ([`crate::math::extrapolate_rigid`]), or with `stretch` [K] as motions stretched along
-/// each bone's axes ([`crate::math::extrapolate_stretched`], within [`SCALE_RANGE`]).
-pub fn extrapolate(
-    rest: &[DVec3],
-    influences: &[Influences],
-    last: &[Rigid],
-    now: &[Rigid],
-    k: usize,
-    alpha: f64,
-    stretch: Option<&[DMat3]>,
-) -> Vec<Rigid> {
+/// ([`crate::math::extrapolate_rigid`]), or with `affine` as affine ones
+/// ([`crate::math::extrapolate_affine`], within [`SCALE_RANGE`]).
+pub fn extrapolate(rest: &[DVec3], influences: &[Influences], last: &[Rigid], now: &[Rigid], k: usize, alpha: f64, affine: bool) -> Vec<Rigid> {
     let (_, pivots) = super::weighted_centroids(rest, influences, k);
     last.iter()
         .zip(now)
         .enumerate()
-        .map(|(j, (a, b))| match stretch {
-            Some(axes) => crate::math::extrapolate_stretched(a, b, &axes[j % k], alpha, pivots[j % k], SCALE_RANGE),
-            None => crate::math::extrapolate_rigid(a, b, alpha, pivots[j % k]),
+        .map(|(j, (a, b))| {
+            if affine {
+                crate::math::extrapolate_affine(a, b, alpha, pivots[j % k], SCALE_RANGE)
+            } else {
+                crate::math::extrapolate_rigid(a, b, alpha, pivots[j % k])
+            }
         })
         .collect()
 }
