@@ -107,9 +107,8 @@ fn run_case(name: &str) -> anyhow::Result<()> {
     );
     assert!(q.len() < glb.len(), "{name}: quantised file is not smaller");
     // Blender's importer drops any scale in an inverse bind matrix (its edit bones have
-    // none), so the dequantisation must not be there: every one is a rotation (the
-    // transpose of the bone's stretch axes, the identity for the root and a rigid bone)
-    // and a translation.
+    // none), so the dequantisation must not be there: every one is a translation (every
+    // joint is bound with the root's axes).
     let g = gltf::Gltf::from_slice_without_validation(&q)?;
     let buffers = gltf::import_buffers(&g.document, None, g.blob.clone())?;
     let skin = g.document.skins().next().expect("a skin");
@@ -119,11 +118,9 @@ fn run_case(name: &str) -> anyhow::Result<()> {
         .expect("inverse bind matrices")
         .collect();
     for (j, m) in ibms.iter().enumerate() {
-        let axes = if j == 0 { glam::DMat3::IDENTITY } else { c.rig.axes[j - 1] };
         for (col, m_col) in m.iter().take(3).enumerate() {
             for (row, v) in m_col.iter().take(3).enumerate() {
-                // Column `col` of Uᵀ is row `col` of U.
-                let want = axes.col(row)[col];
+                let want = if row == col { 1.0 } else { 0.0 };
                 assert!(
                     (*v as f64 - want).abs() < 1e-6,
                     "{name}: joint {j}'s inverse bind matrix has [{col}][{row}] = {v}, not {want}"
@@ -411,21 +408,28 @@ fn the_tracks_share_one_view_and_nodes_carry_float32_digits() -> anyhow::Result<
         // Every sampler's keys lie in one buffer view, at their own offsets.
         let accessor = |i: &serde_json::Value| &doc["accessors"][i.as_u64().unwrap() as usize];
         let samplers = doc["animations"][0]["samplers"].as_array().unwrap();
-        // A translation and a rotation track per joint, and a scale track for each bone the
-        // stretch rounds gave a scale other than 1, whose keys are its float16 stretch along
-        // its axes (times the quantised positions' size, which a quantised file's bone nodes
-        // carry), its node's own scale the first key.
+        // A translation and a rotation track per rigid bone and the root; a stretched bone
+        // has a rotation track on its joint (which sits at its stretch node's origin) and a
+        // translation, rotation and scale track on its stretch node, the root's child and
+        // the joint's parent, whose scale keys are the bone's stretches (products of two
+        // float16 values), its own scale the first key. The stretch nodes follow the bones.
         let scaled = done.rig.scaled_bones();
+        let k = done.rig.bone_count();
         assert!(scaled > 0, "the flag's bones all stayed rigid");
-        assert_eq!(samplers.len(), 2 * (done.rig.bone_count() + 1) + scaled);
+        assert_eq!(samplers.len(), 2 * (k + 1) + 2 * scaled);
+        assert_eq!(doc["nodes"].as_array().unwrap().len(), k + 2 + scaled);
         let mut scale_tracks = 0;
         for ch in doc["animations"][0]["channels"].as_array().unwrap() {
             if ch["target"]["path"] != "scale" {
                 continue;
             }
             scale_tracks += 1;
-            let j = ch["target"]["node"].as_u64().unwrap() as usize - 2;
-            assert!(done.rig.is_scaled(j), "bone {j} has a scale track but no scale");
+            let node = ch["target"]["node"].as_u64().unwrap() as usize;
+            assert!(node >= k + 2, "node {node} is a bone's joint, not a stretch node");
+            let j = doc["nodes"][node]["extras"]["rigmo"]["bone"].as_u64().unwrap() as usize;
+            assert!(done.rig.is_scaled(j), "bone {j} has a scale track but no stretch");
+            assert_eq!(doc["nodes"][node]["children"], serde_json::json!([j + 2]));
+            assert!(doc["nodes"][j + 2].get("translation").is_none(), "bone {j}'s joint is off its stretch node");
             let out = accessor(&samplers[ch["sampler"].as_u64().unwrap() as usize]["output"]);
             assert_eq!(
                 (out["type"].as_str(), out["count"].as_u64()),
@@ -433,12 +437,10 @@ fn the_tracks_share_one_view_and_nodes_carry_float32_digits() -> anyhow::Result<
             );
             let s = done.rig.bone_scale(0, j);
             for axis in 0..3 {
-                assert_eq!(s[axis], rigmo::math::round_to_f16(s[axis]));
-                if !quantize {
-                    // A node whose first key is 1 leaves its scale out, glTF's default.
-                    let own = doc["nodes"][j + 2]["scale"][axis].as_f64().unwrap_or(1.0);
-                    assert_eq!(own as f32, s[axis] as f32, "bone {j}");
-                }
+                assert_eq!(s[axis], rigmo::math::round_to_f16_pair(s[axis]));
+                // A node whose first key is 1 leaves its scale out, glTF's default.
+                let own = doc["nodes"][node]["scale"][axis].as_f64().unwrap_or(1.0);
+                assert_eq!(own as f32, s[axis] as f32, "bone {j}");
             }
         }
         assert_eq!(scale_tracks, scaled);

@@ -201,9 +201,10 @@ pub fn clamp_stretch(m: &DMat3, range: (f64, f64)) -> Option<DMat3> {
 /// nearest `x` (of equally near ones, the one with b nearest 1): a stretch the files hold.
 /// UsdSkel stores joint scales as half3, whose 11 significant bits held the stretch rounds
 /// at E_RMS 0.0021 on fox_walk where unrounded stretches reached 0.0005 (session 38): a
-/// stretch joint over a fine one multiplies two of them, and their product has 22
-/// significant bits, within 5e-7 of `x` relatively and exact in float32, so glTF stores
-/// the same number in one scale. With a = A·2^(e−10) and b = B·2⁻¹⁰ (A in 1024..2048, B in
+/// stretch joint over a fine one multiplies two of them. Their product is exact in
+/// float32, so glTF stores the same number in one scale, and within 1e-5 of `x`
+/// relatively (7e-6 the worst found, near 1, where products of two 11-bit mantissas lie
+/// sparsest; a single float16 is within 2.4e-4); with it fox_walk's rig ended at 0.0004. With a = A·2^(e−10) and b = B·2⁻¹⁰ (A in 1024..2048, B in
 /// 513..=2048 integers) the product is A·B·2^(e−20), so the search is over A.
 pub fn split_to_f16_pair(x: f64) -> (f64, f64) {
     if !x.is_finite() || x <= 0.0 {
@@ -876,17 +877,38 @@ mod tests {
         }
         let rigid = sums.solve(&DMat3::IDENTITY).unwrap();
         let fit = sums.solve_affine(&ppt, &rigid, (0.5, 2.0), round_to_f16_pair, 2).unwrap();
-        assert!((fit.rot - truth.rot).abs_diff_eq(DMat3::ZERO, 1e-9), "{:?}", fit.rot);
-        assert!((fit.trans - truth.trans).length() < 1e-9);
+        // To the flat-support pull's bias (1e-6 of the spread).
+        assert!((fit.rot - truth.rot).abs_diff_eq(DMat3::ZERO, 1e-7), "{:?} vs {:?}", fit.rot, truth.rot);
+        assert!((fit.trans - truth.trans).length() < 1e-7);
         // From the answer itself there is nothing better.
         assert!(sums.solve_affine(&ppt, &fit, (0.5, 2.0), round_to_f16_pair, 2).is_none());
-        // Clamped, every singular value is a float16 value within the range.
-        let clamped = sums.solve_affine(&ppt, &rigid, (0.875, 1.125), 2).unwrap();
+        // Clamped, every singular value is a stretch the files hold, within the range.
+        let clamped = sums.solve_affine(&ppt, &rigid, (0.875, 1.125), round_to_f16_pair, 2).unwrap();
         for s in singular_parts(&clamped.rot).1.to_array() {
             assert!((0.875 - 1e-12..=1.125 + 1e-12).contains(&s), "{s}");
-            assert!((round_to_f16(s) - s).abs() < 1e-12, "{s}");
+            assert!((round_to_f16_pair(s) - s).abs() < 1e-12, "{s}");
         }
         // Points without weight have no fit.
-        assert!(ProcrustesSums::default().solve_affine(&ppt, &rigid, (0.5, 2.0)).is_none());
+        assert!(ProcrustesSums::default().solve_affine(&ppt, &rigid, (0.5, 2.0), round_to_f16_pair, 2).is_none());
+    }
+
+    #[test]
+    fn a_stretch_splits_into_two_float16_values_whose_product_is_within_1e5() {
+        let mut worst: f64 = 0.0;
+        for i in 0..4000 {
+            let x = 0.5 + 1.5 * (i as f64 * 0.618_033_988_749_895).fract();
+            let (a, b) = split_to_f16_pair(x);
+            assert_eq!((round_to_f16(a), round_to_f16(b)), (a, b), "{x}: {a} · {b}");
+            // The product is exact in float32, so glTF holds what USD's two halves give.
+            assert_eq!((a * b) as f32 as f64, a * b);
+            worst = worst.max(((a * b) - x).abs() / x);
+        }
+        assert!(worst < 1e-5, "{worst}");
+        // A float16 value is its own stretch, its fine factor 1.
+        for x in [1.0, 0.5, 2.0, 1.25, round_to_f16(1.1)] {
+            assert_eq!(split_to_f16_pair(x), (x, 1.0));
+        }
+        // The single float16 grid is far coarser.
+        assert!((round_to_f16(1.1) - 1.1f64).abs() > 1e-5);
     }
 }

@@ -299,12 +299,10 @@ fn quantize_rig_drops_bones_whose_weights_all_round_to_zero() {
             inf.weights[slot] = 1e-7;
         }
     }
-    let mut with_faint = Rig {
+    let with_faint = Rig {
         rest: rig.rest.clone(),
         ..Rig::from_world_tracks(bones, influences, rig.root.clone(), &world)
     };
-    // The faint bone is rigid; the others keep their stretch axes.
-    with_faint.set_axes(rig.axes.iter().copied().chain([glam::DMat3::IDENTITY]).collect());
     let quantized = quantize_rig(&seq, with_faint, 65535, 2);
     assert_eq!(quantized.bone_count(), k, "the faint bone is gone");
     assert_eq!(quantized.used_bones(), k);
@@ -1116,8 +1114,8 @@ fn the_scale_rounds_fit_a_breathing_ball_with_one_scaled_bone() {
         ..Default::default()
     };
     let (rig, report) = solve(&seq, &cfg, &mut quiet).unwrap();
-    // Rigid, the best is a compromise; scaled, the fit is exact up to the float16 steps of
-    // the scale relative to the bind pose the rounds before found (2⁻¹¹ of the radius).
+    // Rigid, the best is a compromise; scaled, the fit is exact up to the steps of the
+    // stretches the files hold (products of two float16 values, 5e-7 of the radius).
     assert!(report.rest_e_rms > 10.0, "rigid E_RMS {}", report.rest_e_rms);
     assert!(report.scale_e_rms < 0.1, "scaled E_RMS {}", report.scale_e_rms);
     assert!(report.scale_iterations > 0);
@@ -1127,7 +1125,7 @@ fn the_scale_rounds_fit_a_breathing_ball_with_one_scaled_bone() {
     let ratio = rig.bone_scale(0, 0);
     for (t, s) in scales.iter().enumerate() {
         for axis in 0..3 {
-            let want = crate::math::round_to_f16(s / scales[0] * ratio[axis]);
+            let want = crate::math::round_to_f16_pair(s / scales[0] * ratio[axis]);
             let got = rig.bone_scale(t, 0)[axis];
             assert!((got - want).abs() <= 2e-3 * want, "frame {t}, axis {axis}: {got} vs {want}");
         }
@@ -1218,26 +1216,18 @@ fn the_stretch_rounds_follow_a_ball_that_stretches_along_a_tilted_axis() {
     assert!(with_rest.rest_iterations > 0 && with_rest.rest_e_rms > 10.0);
     assert!(with_rest.scale_e_rms < 0.1, "with bind-pose rounds: {}", with_rest.scale_e_rms);
     assert!((rig_e_rms(&seq, &rig) - report.scale_e_rms).abs() < 1e-6);
-    // One of the bone's axes is d; the stretch along it follows s_t, across it 1/√s_t,
-    // relative to frame 0 (the bind pose the rounds before found is the ball at some scale).
-    let u = rig.axes[0];
-    assert!((u.transpose() * u - glam::DMat3::IDENTITY).abs_diff_eq(glam::DMat3::ZERO, 1e-9) && u.determinant() > 0.0);
-    let cols = [u.x_axis, u.y_axis, u.z_axis];
-    let along = (0..3)
-        .max_by(|&a, &b| cols[a].dot(d).abs().total_cmp(&cols[b].dot(d).abs()))
-        .unwrap();
-    assert!(cols[along].dot(d).abs() > 0.999, "no axis along d: {u:?}");
-    let first = rig.bone_scale(0, 0);
+    // Relative to frame 0 (the bind pose the rounds before found is the ball at some
+    // scale), the bone's map stretches d by s_t and every direction across it by 1/√s_t.
+    let across = d.any_orthonormal_vector();
+    let first = rig.bone_transforms(0)[0].rot.inverse();
     for (t, &s) in stretch.iter().enumerate() {
-        let got = rig.bone_scale(t, 0) / first;
-        for axis in 0..3 {
-            let want = if axis == along { s / stretch[0] } else { (stretch[0] / s).sqrt() };
-            assert!(
-                (got[axis] - want).abs() <= 3e-3 * want,
-                "frame {t}, axis {axis}: {} vs {want}",
-                got[axis]
-            );
-        }
+        let relative = rig.bone_transforms(t)[0].rot * first;
+        let (got_along, got_across) = (relative * d, relative * across);
+        let want_across = (stretch[0] / s).sqrt();
+        assert!(
+            (got_along - d * (s / stretch[0])).length() <= 3e-3 && (got_across - across * want_across).length() <= 3e-3,
+            "frame {t}: d goes to {got_along:?}, {across:?} to {got_across:?}"
+        );
     }
 }
 
