@@ -191,7 +191,8 @@ fn usd_and_gltf_reproduce_the_same_rig() -> anyhow::Result<()> {
         assert_eq!(d.meters_per_unit, 1.0);
         assert_eq!(d.fps, 30.0);
         assert_eq!((d.start, d.end), (0.0, (mesh.frame_count() - 1) as f64));
-        assert_eq!(d.joints.len(), c.rig.bone_count() + 1);
+        // The root, a joint per bone, and a stretch and a fine joint above each stretched one.
+        assert_eq!(d.joints.len(), c.rig.bone_count() + 1 + 2 * c.rig.scaled_bones());
         assert_eq!(d.element_size, 4);
         let ours = skin_from_usd(&d);
         // f32 storage of points and tracks bounds the agreement, not the formulas.
