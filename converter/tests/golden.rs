@@ -429,7 +429,10 @@ fn the_tracks_share_one_view_and_nodes_carry_float32_digits() -> anyhow::Result<
             let j = doc["nodes"][node]["extras"]["rigmo"]["bone"].as_u64().unwrap() as usize;
             assert!(done.rig.is_scaled(j), "bone {j} has a scale track but no stretch");
             assert_eq!(doc["nodes"][node]["children"], serde_json::json!([j + 2]));
-            assert!(doc["nodes"][j + 2].get("translation").is_none(), "bone {j}'s joint is off its stretch node");
+            assert!(
+                doc["nodes"][j + 2].get("translation").is_none(),
+                "bone {j}'s joint is off its stretch node"
+            );
             let out = accessor(&samplers[ch["sampler"].as_u64().unwrap() as usize]["output"]);
             assert_eq!(
                 (out["type"].as_str(), out["count"].as_u64()),

@@ -179,7 +179,9 @@ pub fn singular_parts(m: &DMat3) -> (DMat3, DVec3, DMat3) {
     let images = [*m * v.x_axis, *m * v.y_axis, *m * v.z_axis];
     let any = |u: DVec3| if u.x.abs() < 0.9 { DVec3::X } else { DVec3::Y };
     let u1 = images[0].try_normalize().unwrap_or(DVec3::X);
-    let u2 = (images[1] - u1 * u1.dot(images[1])).try_normalize().unwrap_or_else(|| u1.cross(any(u1)).normalize());
+    let u2 = (images[1] - u1 * u1.dot(images[1]))
+        .try_normalize()
+        .unwrap_or_else(|| u1.cross(any(u1)).normalize());
     let u3 = u1.cross(u2);
     let sigma = DVec3::new(u1.dot(images[0]), u2.dot(images[1]), u3.dot(images[2]));
     debug_assert!(values[0] >= values[2]);
@@ -389,7 +391,14 @@ impl ProcrustesSums {
     /// along the normal free, so P gets a pull of 1e-6 of the spread towards `start`'s.
     /// Clamping and rounding can make a map worse than `start`, hence the comparison, which
     /// keeps every transform step from raising the error.
-    pub fn solve_affine(&self, sum_ppt: &DMat3, start: &Rigid, range: (f64, f64), round: fn(f64) -> f64, alternations: usize) -> Option<Rigid> {
+    pub fn solve_affine(
+        &self,
+        sum_ppt: &DMat3,
+        start: &Rigid,
+        range: (f64, f64),
+        round: fn(f64) -> f64,
+        alternations: usize,
+    ) -> Option<Rigid> {
         if !(self.weight > 1e-300) {
             return None;
         }
@@ -415,15 +424,18 @@ impl ProcrustesSums {
         let pull = 1e-6 * spread;
         // From the best unconstrained map (its polar factors), where it keeps orientation.
         let best = (c + start.rot * pull) * (cov + DMat3::from_diagonal(DVec3::splat(pull))).inverse();
-        let from = if best.is_finite() && best.determinant() > 0.0 { best } else { start.rot };
+        let from = if best.is_finite() && best.determinant() > 0.0 {
+            best
+        } else {
+            start.rot
+        };
         let (u, _, v) = singular_parts(&from);
         let mut rot = u * v.transpose();
         let mut sym = rot.transpose() * from;
         for _ in 0..alternations {
             let b = e.transpose() * (rot.transpose() * c + c.transpose() * rot + sym * (2.0 * pull)) * e;
-            let cols = [0, 1, 2].map(|j| {
-                DVec3::from_array([0, 1, 2].map(|i| b.col(j)[i] / (spreads[i].max(0.0) + spreads[j].max(0.0) + 2.0 * pull)))
-            });
+            let cols = [0, 1, 2]
+                .map(|j| DVec3::from_array([0, 1, 2].map(|i| b.col(j)[i] / (spreads[i].max(0.0) + spreads[j].max(0.0) + 2.0 * pull))));
             let fitted = e * DMat3::from_cols(cols[0], cols[1], cols[2]) * e.transpose();
             let fitted = (fitted + fitted.transpose()) * 0.5;
             if !fitted.is_finite() {
@@ -838,7 +850,9 @@ mod tests {
         // A flat map still gets rotations, and a reflection a negative last value.
         let flat = DMat3::from_diagonal(DVec3::new(2.0, 0.0, 0.0));
         let (u, s, v) = singular_parts(&flat);
-        assert!((u.determinant() - 1.0).abs() < 1e-12 && (u * DMat3::from_diagonal(s) * v.transpose() - flat).abs_diff_eq(DMat3::ZERO, 1e-12));
+        assert!(
+            (u.determinant() - 1.0).abs() < 1e-12 && (u * DMat3::from_diagonal(s) * v.transpose() - flat).abs_diff_eq(DMat3::ZERO, 1e-12)
+        );
         let mirror = DMat3::from_diagonal(DVec3::new(1.0, 1.0, -1.0));
         assert!(singular_parts(&mirror).1.z < 0.0);
         // A rotation's stretch is exactly 1; a sheared motion's is its scales, as float16.
@@ -878,7 +892,12 @@ mod tests {
         let rigid = sums.solve(&DMat3::IDENTITY).unwrap();
         let fit = sums.solve_affine(&ppt, &rigid, (0.5, 2.0), round_to_f16_pair, 2).unwrap();
         // To the flat-support pull's bias (1e-6 of the spread).
-        assert!((fit.rot - truth.rot).abs_diff_eq(DMat3::ZERO, 1e-7), "{:?} vs {:?}", fit.rot, truth.rot);
+        assert!(
+            (fit.rot - truth.rot).abs_diff_eq(DMat3::ZERO, 1e-7),
+            "{:?} vs {:?}",
+            fit.rot,
+            truth.rot
+        );
         assert!((fit.trans - truth.trans).length() < 1e-7);
         // From the answer itself there is nothing better.
         assert!(sums.solve_affine(&ppt, &fit, (0.5, 2.0), round_to_f16_pair, 2).is_none());
@@ -889,7 +908,9 @@ mod tests {
             assert!((round_to_f16_pair(s) - s).abs() < 1e-12, "{s}");
         }
         // Points without weight have no fit.
-        assert!(ProcrustesSums::default().solve_affine(&ppt, &rigid, (0.5, 2.0), round_to_f16_pair, 2).is_none());
+        assert!(ProcrustesSums::default()
+            .solve_affine(&ppt, &rigid, (0.5, 2.0), round_to_f16_pair, 2)
+            .is_none());
     }
 
     #[test]

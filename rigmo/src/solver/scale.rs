@@ -11,8 +11,9 @@
 //! to frame included. Each singular value is a float16 value (UsdSkel's half3 joint scales
 //! hold it exactly, so USD and glTF play the same rig); bones whose stretch gains too
 //! little keep rigid motions, and the writers give only the others the second node.
-//! Against v0.23.0's stretch along three fixed axes per bone, with the same rounds,
-//! E_RMS fell to 0.25× on fox_walk and 0.30× on fox_run (session 38).
+//! Against v0.23.0's stretch along three fixed axes per bone, E_RMS fell to 0.44× in
+//! geometric mean over the 10 non-exact shared sequences, for 1.35× the .glb (session 38,
+//! README).
 //!
 //! Shapes: frames [T, N], world [T, K] (i = vertex, t = frame, k = bone).
 
@@ -122,7 +123,7 @@ pub fn refine(
 /// (N · diag²)` on each vertex, [`super::rest::update`]), so a 1% move must take more than
 /// 10% off the error. Linear blend skinning lets a bone's motion move into its vertices'
 /// bind positions at little cost to the fit, and extrapolated rounds walk that way. Without
-/// a charge (session 37, `rigmo convert` at the defaults, seed 0) the bind positions moved
+/// a charge (session 37, v0.23.0's stretch along fixed axes, `rigmo convert` at the defaults, seed 0) the bind positions moved
 /// up to 11.6% of the diagonal on dolphin_md2 (2.6% in RMS) and 7.1% on faerie_md2 for
 /// E_RMS 0.5721 and 0.4964; at 1000, up to 1.1% and 1.9% for 0.5662 and 0.4965, and where a
 /// move buys much (fox_run 0.0056, 1.6%; cesiumman_walk 0.0192, 2.6%) it still happens.

@@ -1232,6 +1232,87 @@ fn the_stretch_rounds_follow_a_ball_that_stretches_along_a_tilted_axis() {
 }
 
 #[test]
+fn the_stretch_rounds_follow_a_ball_whose_stretch_axis_turns() {
+    // A ball stretched by 1.3 along a direction that turns about z from frame to frame:
+    // a stretch along axes fixed per bone (v0.22.0-v0.23.0) cannot follow it, an affine
+    // motion per frame can, exactly up to the stretches the files hold.
+    let centre = DVec3::new(1.0, 0.5, -0.25);
+    let frames = 12;
+    let (rest, _, _) = breathing_ball(1, 0.0, 0.0);
+    let mut out = Vec::new();
+    let mut maps = Vec::new();
+    for t in 0..frames {
+        let angle = 0.25 * t as f64;
+        let d = DVec3::new(angle.cos(), angle.sin(), 0.0);
+        let s = if t == 0 { 1.0 } else { 1.3 };
+        let map = glam::DMat3::IDENTITY + glam::DMat3::from_cols(d * d.x, d * d.y, d * d.z) * (s - 1.0);
+        for p in &rest {
+            let v = centre + map * (*p - centre);
+            out.push([v.x as f32, v.y as f32, v.z as f32]);
+        }
+        maps.push(map);
+    }
+    let seq = Sequence::new(&rest, &out).unwrap();
+    let cfg = SolverConfig {
+        bones: 1,
+        rest_iterations: Iterations::Fixed(0),
+        ..Default::default()
+    };
+    let (rig, report) = solve(&seq, &cfg, &mut quiet).unwrap();
+    assert!(report.rest_e_rms > 10.0, "rigid E_RMS {}", report.rest_e_rms);
+    assert!(report.scale_e_rms < 0.1, "affine E_RMS {}", report.scale_e_rms);
+    assert_eq!(rig.scaled_bones(), 1);
+    assert!((rig_e_rms(&seq, &rig) - report.scale_e_rms).abs() < 1e-6);
+    // Each frame's map is the ball's, and its stretches are what the files hold.
+    for (t, want) in maps.iter().enumerate() {
+        let got = rig.bone_transforms(t)[0].rot;
+        assert!((got - *want).abs_diff_eq(glam::DMat3::ZERO, 1e-4), "frame {t}: {got:?} vs {want:?}");
+        let s = rig.bone_scale(t, 0);
+        for v in s.to_array() {
+            assert_eq!(v, crate::math::round_to_f16_pair(v));
+        }
+    }
+    // The keys the files write rebuild each map, U·diag(σ)·W, and halfway between two keys
+    // a client's interpolation (slerp of U and W, lerp of σ) gives the turning stretch
+    // halfway (from frame 2: frame 0 has none), so the decompositions follow each other.
+    let keys = rig.bone_keys(0);
+    let quat = |m: glam::DMat3| glam::DQuat::from_mat3(&m).normalize();
+    for (t, key) in keys.iter().enumerate() {
+        let map = key.rotation * glam::DMat3::from_diagonal(key.scale) * key.joint_rotation;
+        assert!((map - rig.local[t].rot).abs_diff_eq(glam::DMat3::ZERO, 1e-9), "frame {t}");
+        if t >= 2 {
+            let last = keys[t - 1];
+            let (mut u0, mut w0) = (quat(last.rotation), quat(last.joint_rotation));
+            let (u1, w1) = (quat(key.rotation), quat(key.joint_rotation));
+            // glTF keeps quaternion signs continuous, so interpolation takes the short way.
+            if u0.dot(u1) < 0.0 {
+                u0 = -u0;
+            }
+            if w0.dot(w1) < 0.0 {
+                w0 = -w0;
+            }
+            let half = glam::DMat3::from_quat(u0.slerp(u1, 0.5))
+                * glam::DMat3::from_diagonal((last.scale + key.scale) * 0.5)
+                * glam::DMat3::from_quat(w0.slerp(w1, 0.5));
+            let angle = 0.25 * (t as f64 - 0.5);
+            let d = DVec3::new(angle.cos(), angle.sin(), 0.0);
+            let want = glam::DMat3::IDENTITY + glam::DMat3::from_cols(d * d.x, d * d.y, d * d.z) * 0.3;
+            // The bone's motion is the root's times its own, the root's interpolated too.
+            let (mut r0, r1) = (quat(rig.root[t - 1].rot), quat(rig.root[t].rot));
+            if r0.dot(r1) < 0.0 {
+                r0 = -r0;
+            }
+            let full = glam::DMat3::from_quat(r0.slerp(r1, 0.5)) * half;
+            assert!(
+                (full - want).abs_diff_eq(glam::DMat3::ZERO, 1e-2),
+                "between frames {} and {t}: {full:?} vs {want:?}",
+                t - 1
+            );
+        }
+    }
+}
+
+#[test]
 fn extrapolated_stretch_rounds_fit_closer_than_plain_ones() {
     // A noisy breathing ball under three bones: the stretch rounds gain for many rounds.
     let (rest, frames, _) = breathing_ball(16, 0.2, 0.02);

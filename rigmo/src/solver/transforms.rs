@@ -240,7 +240,14 @@ pub const STRETCH_ALTERNATIONS: usize = 2;
 /// ([`crate::math::ProcrustesSums::solve_affine`]); the others stay rigid. Each update is
 /// kept only where it fits better than the bone's last motion, so it never raises the
 /// error.
-pub fn update_scaled(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, scaled: &[bool], round: fn(f64) -> f64) -> f64 {
+pub fn update_scaled(
+    seq: &Sequence,
+    influences: &[Influences],
+    world: &mut [Rigid],
+    k: usize,
+    scaled: &[bool],
+    round: fn(f64) -> f64,
+) -> f64 {
     step(seq, influences, world, k, Some((scaled, round)))
 }
 
@@ -310,7 +317,9 @@ fn step(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize
                     }
                     let sums = moments[b].sums(&old, wr, &wprt);
                     let new = match scaled {
-                        Some((marked, round)) if marked[b] => sums.solve_affine(&moments[b].ppt, &old, SCALE_RANGE, round, STRETCH_ALTERNATIONS),
+                        Some((marked, round)) if marked[b] => {
+                            sums.solve_affine(&moments[b].ppt, &old, SCALE_RANGE, round, STRETCH_ALTERNATIONS)
+                        }
                         _ => sums.solve(&old.rot),
                     };
                     let Some(new) = new else {
@@ -368,7 +377,15 @@ fn frame_error(seq: &Sequence, influences: &[Influences], frame: &[Rigid], t: us
 /// [T, K]), each bone about its weighted rest centroid: as rigid motions
 /// ([`crate::math::extrapolate_rigid`]), or with `affine` as affine ones
 /// ([`crate::math::extrapolate_affine`], within [`SCALE_RANGE`]).
-pub fn extrapolate(rest: &[DVec3], influences: &[Influences], last: &[Rigid], now: &[Rigid], k: usize, alpha: f64, affine: bool) -> Vec<Rigid> {
+pub fn extrapolate(
+    rest: &[DVec3],
+    influences: &[Influences],
+    last: &[Rigid],
+    now: &[Rigid],
+    k: usize,
+    alpha: f64,
+    affine: bool,
+) -> Vec<Rigid> {
     let (_, pivots) = super::weighted_centroids(rest, influences, k);
     last.iter()
         .zip(now)
