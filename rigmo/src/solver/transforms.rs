@@ -269,7 +269,10 @@ pub fn round_stretches(seq: &Sequence, influences: &[Influences], world: &mut [R
     total_error(seq, influences, world, k)
 }
 
-fn step(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, scaled: Option<(&[bool], fn(f64) -> f64)>) -> f64 {
+/// The bones an affine step marks [K] and how it rounds their stretches.
+type AffineBones<'a> = (&'a [bool], fn(f64) -> f64);
+
+fn step(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, scaled: Option<AffineBones>) -> f64 {
     let support = supports(influences, k);
     let moments: Vec<SupportMoments> = support.iter().map(|sup| SupportMoments::new(seq.rest, sup)).collect();
     let pairs = OverlapMoments::new(seq.rest, influences, &support);
