@@ -441,9 +441,12 @@ fn the_tracks_share_one_view_and_nodes_carry_float32_digits() -> anyhow::Result<
             let s = done.rig.bone_scale(0, j);
             for axis in 0..3 {
                 assert_eq!(s[axis], rigmo::math::round_to_f16_pair(s[axis]));
-                // A node whose first key is 1 leaves its scale out, glTF's default.
-                let own = doc["nodes"][node]["scale"][axis].as_f64().unwrap_or(1.0);
-                assert_eq!(own as f32, s[axis] as f32, "bone {j}");
+                // A node whose first key is 1 leaves its scale out, glTF's default (a
+                // quantised file's stretch nodes carry the positions' size as well).
+                if !quantize {
+                    let own = doc["nodes"][node]["scale"][axis].as_f64().unwrap_or(1.0);
+                    assert_eq!(own as f32, s[axis] as f32, "bone {j}");
+                }
             }
         }
         assert_eq!(scale_tracks, scaled);
