@@ -1170,6 +1170,22 @@ fn a_scale_track_that_gains_less_than_its_share_is_dropped() {
     );
 }
 
+/// Solves `seq`, a ball deformed beyond any rigid motion, with one bone and the first frame
+/// as the bind pose, and checks that rigid bones leave E_RMS above 10 and the stretch rounds
+/// bring it under 0.1 with the bone stretched.
+fn one_stretched_bone(seq: &Sequence) -> (SolverConfig, Rig, SolveReport) {
+    let cfg = SolverConfig {
+        bones: 1,
+        rest_iterations: Iterations::Fixed(0),
+        ..Default::default()
+    };
+    let (rig, report) = solve(seq, &cfg, &mut quiet).unwrap();
+    assert!(report.rest_e_rms > 10.0, "rigid E_RMS {}", report.rest_e_rms);
+    assert!(report.scale_e_rms < 0.1, "stretched E_RMS {}", report.scale_e_rms);
+    assert_eq!(rig.scaled_bones(), 1);
+    (cfg, rig, report)
+}
+
 #[test]
 fn the_stretch_rounds_follow_a_ball_that_stretches_along_a_tilted_axis() {
     // A ball stretched by s_t along d and squashed by 1/√s_t across it (its volume kept):
@@ -1190,16 +1206,8 @@ fn the_stretch_rounds_follow_a_ball_that_stretches_along_a_tilted_axis() {
         }
     }
     let seq = Sequence::new(&rest, &out).unwrap();
-    let cfg = SolverConfig {
-        bones: 1,
-        // First with the first frame as the bind pose, the ball itself.
-        rest_iterations: Iterations::Fixed(0),
-        ..Default::default()
-    };
-    let (rig, report) = solve(&seq, &cfg, &mut quiet).unwrap();
-    assert!(report.rest_e_rms > 10.0, "rigid E_RMS {}", report.rest_e_rms);
-    assert!(report.scale_e_rms < 0.1, "stretched E_RMS {}", report.scale_e_rms);
-    assert_eq!(rig.scaled_bones(), 1);
+    // First with the first frame as the bind pose, the ball itself.
+    let (cfg, rig, report) = one_stretched_bone(&seq);
     // Without bind-pose rounds the stretch rounds keep the first frame as the bind pose.
     assert!(rig.rest.is_none() && report.rest_moved == 0.0);
     let (_, with_rest) = solve(
@@ -1253,15 +1261,7 @@ fn the_stretch_rounds_follow_a_ball_whose_stretch_axis_turns() {
         maps.push(map);
     }
     let seq = Sequence::new(&rest, &out).unwrap();
-    let cfg = SolverConfig {
-        bones: 1,
-        rest_iterations: Iterations::Fixed(0),
-        ..Default::default()
-    };
-    let (rig, report) = solve(&seq, &cfg, &mut quiet).unwrap();
-    assert!(report.rest_e_rms > 10.0, "rigid E_RMS {}", report.rest_e_rms);
-    assert!(report.scale_e_rms < 0.1, "affine E_RMS {}", report.scale_e_rms);
-    assert_eq!(rig.scaled_bones(), 1);
+    let (_, rig, report) = one_stretched_bone(&seq);
     assert!((rig_e_rms(&seq, &rig) - report.scale_e_rms).abs() < 1e-6);
     // Each frame's map is the ball's, and its stretches are what the files hold.
     for (t, want) in maps.iter().enumerate() {
