@@ -239,7 +239,7 @@ pub(crate) struct JointTrack {
     pub translation: Vec<f32>,
     /// [T·4] rotations (x, y, z, w), signs kept continuous.
     pub rotation: Vec<f32>,
-    /// [T·3] scales (float16 values), for a stretch node.
+    /// [T·3] scales (each a product of two float16 values), for a stretch node.
     pub scale: Option<Vec<f32>>,
     /// The translation is 0 in every frame (a stretched bone's joint sits at its stretch
     /// node's origin), so glTF needs no track for it.

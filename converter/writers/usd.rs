@@ -69,8 +69,8 @@ pub struct UsdScene {
     pub translations: Vec<f32>,
     /// [T, J, 4] joint-local rotations (x, y, z, w).
     pub rotations: Vec<f32>,
-    /// [T, J, 3] joint-local scales, float16 values (USD stores half3), where some bone
-    /// has a scale other than 1 ([`rigmo::Rig::is_scaled`]); `None`: unit scales, authored
+    /// [T, J, 3] joint-local scales, float16 values (USD stores half3: a stretch joint's and
+    /// its fine joint's multiply to the bone's stretch), where some bone stretches ([`rigmo::Rig::is_scaled`]); `None`: unit scales, authored
     /// once rather than per frame.
     pub scales: Option<Vec<f32>>,
     /// [N, 3]

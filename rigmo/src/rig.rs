@@ -1,6 +1,7 @@
 //! The rig a solve produces and writers consume: Gaussian bones, sparse influences, a root
 //! SE(3) track and per-bone tracks, each bone's a rigid motion or, where the stretch rounds
-//! gave it one, an affine map with float16 singular values ([`crate::solver::scale`]).
+//! gave it one, an affine map whose singular values are products of two float16 values
+//! ([`crate::solver::scale`]).
 //! Index letters: i = vertex, k = bone, t = frame.
 
 use crate::gaussian::GaussianBone;
@@ -19,7 +20,8 @@ pub struct Rig {
     /// [T, K] local motion T_k,local(t), so the bone's full motion is T_root · T_k,local,
     /// mapping rest-pose points to frame t. Its `rot` is a rotation, or for a stretched bone
     /// ([`Rig::is_scaled`]) a linear map U·diag(σ)·Vᵀ of positive determinant whose
-    /// singular values σ are float16 values ([`Rig::bone_scale`], [`Rig::bone_keys`]).
+    /// singular values σ are products of two float16 values ([`Rig::bone_scale`],
+    /// [`Rig::bone_keys`], [`crate::math::split_to_f16_pair`]).
     pub local: Vec<Rigid>,
     /// [N] bind positions the weights and tracks were fitted to, where the solver moved
     /// them off the sequence's first frame ([`crate::solver::rest`]); `None`: the first
@@ -37,7 +39,7 @@ impl Rig {
     }
 
     /// The stretch of bone `j` at frame `t`: its map's singular values, largest first, as
-    /// float16 values ([`Rigid::stretch`]); exactly 1 for a rigid motion.
+    /// the files hold them ([`Rigid::stretch`]); exactly 1 for a rigid motion.
     pub fn bone_scale(&self, t: usize, j: usize) -> DVec3 {
         self.local[t * self.bones.len() + j].stretch()
     }
@@ -148,7 +150,7 @@ impl Rig {
 
 /// One frame of a bone's motion relative to the root as the files write it
 /// ([`Rig::bone_keys`]): a node at `translation` turned by `rotation` (U) and scaled by
-/// `scale` (σ, float16 values) along its own axes, and the bone's joint under it turned by
+/// `scale` (σ, each a product of two float16 values) along its own axes, and the bone's joint under it turned by
 /// `joint_rotation` (W = Vᵀ), bound at the bone's centre with the root's axes. The joint's
 /// matrix is T(translation)·U·diag(σ)·W·T(−centre), the bone's map. A rigid bone has σ = 1
 /// and W = I, so one node holds it.

@@ -76,8 +76,8 @@ pub struct SolverConfig {
     /// last round's step ([`rest::refine`]); 0, the default, keeps the rounds plain.
     pub rest_extrapolation: f64,
     /// Most stretch rounds after the bind-pose rounds ([`scale::refine`]: each bone's
-    /// motion fitted as a rotation and translation after a stretch along three fixed axes
-    /// of its own, float16 values, with the bind pose moved on where the bind-pose rounds
+    /// motion fitted as any affine map whose singular values lie in 0.5..2, rounded at the
+    /// end to products of two float16 values, with the bind pose moved on where the bind-pose rounds
     /// may run and a weight step in one round of every [`rest::ROUNDS_PER_WEIGHT_STEP`]);
     /// `Auto` allows as many as the bind-pose rounds ([`SolverConfig::scale_limit`]), and
     /// `Fixed(0)` keeps every bone rigid (SE(3) tracks only, v0.20.0's rigs).

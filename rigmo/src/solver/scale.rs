@@ -8,8 +8,9 @@
 //! axes, so a bone written as a joint (rotation W) under a node of its own (translation,
 //! rotation U, scale σ) moves by T·U·diag(σ)·W: with W = Vᵀ, any linear map of positive
 //! determinant through its singular value decomposition, stretch axes turning from frame
-//! to frame included. Each singular value is a float16 value (UsdSkel's half3 joint scales
-//! hold it exactly, so USD and glTF play the same rig); bones whose stretch gains too
+//! to frame included. Each singular value is the product of two float16 values (UsdSkel's
+//! half3 joint scales hold them on two joints, glTF's float32 the product, so USD and glTF
+//! play the same rig; [`crate::math::split_to_f16_pair`]); bones whose stretch gains too
 //! little keep rigid motions, and the writers give only the others the second node.
 //! Against v0.23.0's stretch along three fixed axes per bone, E_RMS fell to 0.44× in
 //! geometric mean over the 10 non-exact shared sequences, for 1.35× the .glb (session 38,
