@@ -239,7 +239,8 @@ pub(crate) struct JointTrack {
     pub translation: Vec<f32>,
     /// [T·4] rotations (x, y, z, w), signs kept continuous.
     pub rotation: Vec<f32>,
-    /// [T·3] scales (each a product of two float16 values), for a stretch node.
+    /// [T·3] scales (each a product of two float16 values, times the quantised positions'
+    /// size in a quantised file), for a stretch node.
     pub scale: Option<Vec<f32>>,
     /// The translation is 0 in every frame (a stretched bone's joint sits at its stretch
     /// node's origin), so glTF needs no track for it.
@@ -396,8 +397,8 @@ pub fn build(mesh: &AnimatedMesh, rest: &[DVec3], rig: &Rig, opts: &GltfOptions)
 
     // Skin: joint 0 = root (bind = identity), joint k+1 = bone k bound at its Gaussian centre
     // with the root's axes, then the stretch node of each stretched bone (bound where its
-    // bone is; it carries no weight, but a joint's parent being a joint keeps every client's
-    // armature in one piece).
+    // bone is; it carries no weight, and listing it keeps the skin's joints one tree with
+    // no plain node between a joint and its parent joint).
     // Quantised positions need the dequantisation D = T(lo)·S(size) in every skinning
     // matrix. It goes into the bone nodes, not the inverse bind matrices: Blender's importer
     // drops any scale in those (edit bones have none), which moved the mesh by up to 2.5 in

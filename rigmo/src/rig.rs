@@ -162,8 +162,9 @@ pub struct BoneKey {
     pub joint_rotation: DMat3,
 }
 
-/// The arrangement of U·diag(σ)·Vᵀ (its columns permuted together, pairs of them negated
-/// together, U and V staying rotations) nearest `last_u` and `last_v`.
+/// The arrangement of U·diag(σ)·Vᵀ nearest `last_u` and `last_v`: the same permutation and
+/// the same sign changes applied to the columns of U and of V (and the permutation to σ),
+/// which leave the map as it is, among those that keep U and V rotations.
 fn nearest_arrangement(u: DMat3, sigma: DVec3, v: DMat3, last_u: DMat3, last_v: DMat3) -> (DMat3, DVec3, DMat3) {
     const ORDERS: [[usize; 3]; 6] = [[0, 1, 2], [0, 2, 1], [1, 0, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]];
     let (uc, vc, s) = ([u.x_axis, u.y_axis, u.z_axis], [v.x_axis, v.y_axis, v.z_axis], sigma.to_array());
