@@ -317,6 +317,51 @@ pub struct ProcrustesSums {
     pub sum_pp: f64,
 }
 
+/// What [`ProcrustesSums::solve_affine`] needs of the source points p alone: Σ a p pᵀ, the
+/// centroid p̄, the centred moment's eigen-decomposition and its regularised inverse. A
+/// bone's support and bind positions are the same in every frame, so the transform step
+/// builds this once per bone, not once per bone and frame (the same numbers either way).
+#[derive(Clone, Copy, Debug)]
+pub struct AffineSource {
+    /// Σ a p pᵀ.
+    sum_ppt: DMat3,
+    /// p̄ = Σ a p / Σ a.
+    pbar: DVec3,
+    /// The centred moment Cov's eigenvalues, largest first, and its eigenvectors as columns.
+    spreads: [f64; 3],
+    axes: DMat3,
+    /// The flat-support pull, 1e-6 of Cov's trace.
+    pull: f64,
+    /// (Cov + pull·I)⁻¹.
+    regularised_inverse: DMat3,
+}
+
+impl AffineSource {
+    /// From Σ a, Σ a p and Σ a p pᵀ over the pairs; `None` for points without weight or
+    /// spread, which have no affine fit.
+    pub fn new(weight: f64, sum_p: DVec3, sum_ppt: &DMat3) -> Option<Self> {
+        if !(weight > 1e-300) {
+            return None;
+        }
+        let pbar = sum_p / weight;
+        let cov = *sum_ppt - DMat3::from_cols(pbar * pbar.x, pbar * pbar.y, pbar * pbar.z) * weight;
+        let spread = cov.x_axis.x + cov.y_axis.y + cov.z_axis.z;
+        if !(spread > 0.0) {
+            return None;
+        }
+        let (spreads, vectors) = symmetric_eigen(cov.transpose().to_cols_array_2d());
+        let pull = 1e-6 * spread;
+        Some(AffineSource {
+            sum_ppt: *sum_ppt,
+            pbar,
+            spreads,
+            axes: DMat3::from_cols_array_2d(&vectors).transpose(),
+            pull,
+            regularised_inverse: (cov + DMat3::from_diagonal(DVec3::splat(pull))).inverse(),
+        })
+    }
+}
+
 impl ProcrustesSums {
     #[inline]
     pub fn add(&mut self, a: f64, p: DVec3, y: DVec3) {
@@ -382,7 +427,8 @@ impl ProcrustesSums {
     /// linear map of positive determinant, in polar form), P's eigenvalues (the map's
     /// singular values) within `range` and passed through `round`, fitted from
     /// `start` by `alternations` pairs of steps; `None` where it fits no better than
-    /// `start` (or the pairs have no weight). `sum_ppt` = Σ a p pᵀ over the same pairs.
+    /// `start`. `source` holds what the fit needs of the points p alone, from the same
+    /// pairs ([`AffineSource::new`]).
     /// With R fixed the best symmetric P solves P·Cov + Cov·P = RᵀC + CᵀR (C = Σ a y xᵀ,
     /// Cov = Σ a x xᵀ, x and y about their centroids), diagonal in Cov's eigenvectors:
     /// P'_ij = B'_ij / (c_i + c_j). Its eigenvalues are then rounded, and with P fixed the
@@ -393,22 +439,21 @@ impl ProcrustesSums {
     /// keeps every transform step from raising the error.
     pub fn solve_affine(
         &self,
-        sum_ppt: &DMat3,
+        source: &AffineSource,
         start: &Rigid,
         range: (f64, f64),
         round: fn(f64) -> f64,
         alternations: usize,
     ) -> Option<Rigid> {
-        if !(self.weight > 1e-300) {
-            return None;
-        }
-        let pbar = self.sum_p / self.weight;
+        let AffineSource {
+            sum_ppt,
+            pbar,
+            spreads,
+            axes: e,
+            pull,
+            regularised_inverse,
+        } = *source;
         let ybar = self.sum_y / self.weight;
-        let cov = *sum_ppt - DMat3::from_cols(pbar * pbar.x, pbar * pbar.y, pbar * pbar.z) * self.weight;
-        let spread = cov.x_axis.x + cov.y_axis.y + cov.z_axis.z;
-        if !(spread > 0.0) {
-            return None;
-        }
         // Column r of C is Σ a x_r y.
         let (pb, yb) = ([pbar.x, pbar.y, pbar.z], [ybar.x, ybar.y, ybar.z]);
         let col = |r: usize| {
@@ -419,11 +464,8 @@ impl ProcrustesSums {
             )
         };
         let c = DMat3::from_cols(col(0), col(1), col(2));
-        let (spreads, vectors) = symmetric_eigen(cov.transpose().to_cols_array_2d());
-        let e = DMat3::from_cols_array_2d(&vectors).transpose();
-        let pull = 1e-6 * spread;
         // From the best unconstrained map (its polar factors), where it keeps orientation.
-        let best = (c + start.rot * pull) * (cov + DMat3::from_diagonal(DVec3::splat(pull))).inverse();
+        let best = (c + start.rot * pull) * regularised_inverse;
         let from = if best.is_finite() && best.determinant() > 0.0 {
             best
         } else {
@@ -452,7 +494,7 @@ impl ProcrustesSums {
                     *val = (0..3).map(|q| sym.col(q)[r] * self.sum_pyt[q][cc]).sum();
                 }
             }
-            let ppt = sym * *sum_ppt * sym;
+            let ppt = sym * sum_ppt * sym;
             let stretched = ProcrustesSums {
                 weight: self.weight,
                 sum_p: sym * self.sum_p,
@@ -464,7 +506,7 @@ impl ProcrustesSums {
         }
         let lin = rot * sym;
         let new = Rigid::new(lin, ybar - lin * pbar);
-        (self.cost(sum_ppt, &new) < self.cost(sum_ppt, start)).then_some(new)
+        (self.cost(&sum_ppt, &new) < self.cost(&sum_ppt, start)).then_some(new)
     }
 
     /// Σ a |L p + t − y|² less Σ a |y|² (which is the same for every motion).
@@ -890,7 +932,8 @@ mod tests {
             ppt += DMat3::from_cols(p * p.x, p * p.y, p * p.z) * a;
         }
         let rigid = sums.solve(&DMat3::IDENTITY).unwrap();
-        let fit = sums.solve_affine(&ppt, &rigid, (0.5, 2.0), round_to_f16_pair, 2).unwrap();
+        let source = AffineSource::new(sums.weight, sums.sum_p, &ppt).unwrap();
+        let fit = sums.solve_affine(&source, &rigid, (0.5, 2.0), round_to_f16_pair, 2).unwrap();
         // To the flat-support pull's bias (1e-6 of the spread).
         assert!(
             (fit.rot - truth.rot).abs_diff_eq(DMat3::ZERO, 1e-7),
@@ -900,17 +943,19 @@ mod tests {
         );
         assert!((fit.trans - truth.trans).length() < 1e-7);
         // From the answer itself there is nothing better.
-        assert!(sums.solve_affine(&ppt, &fit, (0.5, 2.0), round_to_f16_pair, 2).is_none());
+        assert!(sums.solve_affine(&source, &fit, (0.5, 2.0), round_to_f16_pair, 2).is_none());
         // Clamped, every singular value is a stretch the files hold, within the range.
-        let clamped = sums.solve_affine(&ppt, &rigid, (0.875, 1.125), round_to_f16_pair, 2).unwrap();
+        let clamped = sums.solve_affine(&source, &rigid, (0.875, 1.125), round_to_f16_pair, 2).unwrap();
         for s in singular_parts(&clamped.rot).1.to_array() {
             assert!((0.875 - 1e-12..=1.125 + 1e-12).contains(&s), "{s}");
             assert!((round_to_f16_pair(s) - s).abs() < 1e-12, "{s}");
         }
-        // Points without weight have no fit.
-        assert!(ProcrustesSums::default()
-            .solve_affine(&ppt, &rigid, (0.5, 2.0), round_to_f16_pair, 2)
-            .is_none());
+        // Points without weight or without spread have no fit.
+        assert!(AffineSource::new(0.0, DVec3::ZERO, &ppt).is_none());
+        // (Exact in binary, so the centred moment is exactly zero.)
+        let p = DVec3::new(1.0, 2.0, 0.5);
+        let one_point = DMat3::from_cols(p * p.x, p * p.y, p * p.z) * 2.0;
+        assert!(AffineSource::new(2.0, 2.0 * p, &one_point).is_none());
     }
 
     #[test]

@@ -4,7 +4,7 @@
 //! result does not depend on the thread count.
 
 use super::Sequence;
-use crate::math::{ProcrustesSums, Rigid};
+use crate::math::{AffineSource, ProcrustesSums, Rigid};
 use crate::skinning::Influences;
 use glam::{DMat3, DVec3};
 use rayon::prelude::*;
@@ -276,6 +276,15 @@ fn step(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize
     let support = supports(influences, k);
     let moments: Vec<SupportMoments> = support.iter().map(|sup| SupportMoments::new(seq.rest, sup)).collect();
     let pairs = OverlapMoments::new(seq.rest, influences, &support);
+    // [K] what the affine fit needs of each marked bone's support, which no frame changes.
+    let sources: Vec<Option<AffineSource>> = match scaled {
+        Some((marked, _)) => moments
+            .iter()
+            .zip(marked)
+            .map(|(m, &on)| on.then(|| AffineSource::new(m.w2, m.p, &m.ppt)).flatten())
+            .collect(),
+        None => Vec::new(),
+    };
     let errors: Vec<f64> = world
         .par_chunks_mut(k)
         .enumerate()
@@ -320,9 +329,9 @@ fn step(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize
                     }
                     let sums = moments[b].sums(&old, wr, &wprt);
                     let new = match scaled {
-                        Some((marked, round)) if marked[b] => {
-                            sums.solve_affine(&moments[b].ppt, &old, SCALE_RANGE, round, STRETCH_ALTERNATIONS)
-                        }
+                        Some((marked, round)) if marked[b] => sources[b]
+                            .as_ref()
+                            .and_then(|source| sums.solve_affine(source, &old, SCALE_RANGE, round, STRETCH_ALTERNATIONS)),
                         _ => sums.solve(&old.rot),
                     };
                     let Some(new) = new else {

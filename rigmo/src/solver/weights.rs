@@ -41,17 +41,45 @@ pub(crate) struct PairMoments {
 }
 
 impl PairMoments {
+    /// Every pair of bones.
     pub(crate) fn new(world: &[Rigid], k: usize, frames: usize) -> Self {
+        let all: Vec<u32> = (0..k as u32).collect();
+        Self::build(world, k, frames, &|_| &all)
+    }
+
+    /// Only the pairs of bones that share a vertex of `influences` [N] (each bone with
+    /// itself included); the others hold zero. The bind-pose step needs no more, and on a
+    /// small mesh the K²·T products of every pair were most of its cost.
+    pub(crate) fn among_influences(world: &[Rigid], k: usize, frames: usize, influences: &[Influences]) -> Self {
+        let mut shared = vec![vec![false; k]; k];
+        for inf in influences {
+            for (j, _) in inf.iter() {
+                for (l, _) in inf.iter() {
+                    shared[j as usize][l as usize] = true;
+                }
+            }
+        }
+        let lists: Vec<Vec<u32>> = shared
+            .iter()
+            .map(|row| (0..k as u32).filter(|&l| row[l as usize]).collect())
+            .collect();
+        Self::build(world, k, frames, &|j| &lists[j])
+    }
+
+    /// Row j sums the pairs (j, l) for l in `partners(j)`, each over the frames in order.
+    fn build<'a>(world: &[Rigid], k: usize, frames: usize, partners: &(dyn Fn(usize) -> &'a [u32] + Sync)) -> Self {
         let rows: Vec<(Vec<DMat3>, Vec<DVec3>, Vec<f64>)> = (0..k)
             .into_par_iter()
             .map(|j| {
                 let mut a = vec![DMat3::ZERO; k];
                 let mut u = vec![DVec3::ZERO; k];
                 let mut s = vec![0.0; k];
+                let partners = partners(j);
                 for t in 0..frames {
                     let mj = &world[t * k + j];
                     let rjt = mj.rot.transpose();
-                    for l in 0..k {
+                    for &l in partners {
+                        let l = l as usize;
                         let ml = &world[t * k + l];
                         a[l] += rjt * ml.rot;
                         u[l] += rjt * ml.trans + ml.rot.transpose() * mj.trans;
@@ -519,6 +547,37 @@ mod tests {
                     (direct - from_block).abs() < 1e-9 * (1.0 + direct.abs()),
                     "vertex {i} bone {b}: {direct} vs {from_block}"
                 );
+            }
+        }
+    }
+
+    #[test]
+    fn the_pair_moments_among_influences_are_the_full_ones_on_the_pairs_that_share_a_vertex() {
+        let (k, frames) = (5, 6);
+        let world = random_motions(frames, k, 11);
+        // Bones 0-1 and 1-2 share vertices, bone 3 has a vertex alone, bone 4 none.
+        let pair = |a: u32, b: u32| Influences {
+            bones: [a, b, 0, 0],
+            weights: [0.5, 0.5, 0.0, 0.0],
+        };
+        let influences = [pair(0, 1), pair(1, 2), Influences::one_hot(3)];
+        let full = PairMoments::new(&world, k, frames);
+        let among = PairMoments::among_influences(&world, k, frames, &influences);
+        let shared = [(0, 0), (0, 1), (1, 0), (1, 1), (1, 2), (2, 1), (2, 2), (3, 3)];
+        for j in 0..k {
+            for l in 0..k {
+                let idx = j * k + l;
+                if shared.contains(&(j, l)) {
+                    // The same sums in the same order, so the same bits.
+                    assert_eq!((among.a[idx], among.u[idx], among.s[idx]), (full.a[idx], full.u[idx], full.s[idx]));
+                    assert!(full.a[idx] != DMat3::ZERO, "({j}, {l})");
+                } else {
+                    assert_eq!(
+                        (among.a[idx], among.u[idx], among.s[idx]),
+                        (DMat3::ZERO, DVec3::ZERO, 0.0),
+                        "({j}, {l})"
+                    );
+                }
             }
         }
     }
