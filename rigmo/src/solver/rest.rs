@@ -33,7 +33,8 @@ const PROXIMAL: f64 = 1e-9;
 /// `A_t = Σ_j w_j R_tj` and `b_t = Σ_j w_j t_tj`; the minimiser of Σ_t |A_t p + b_t − v_t|²
 /// solves `(Σ_t A_tᵀA_t) p = Σ_t A_tᵀ(v_t − b_t)`, for any linear parts R_tj (the stretch
 /// rounds' stretched motions too, [`super::scale::refine`]). The sums over frames of the pair
-/// products come from [`PairMoments`] (once per pair of bones that share a vertex, over T frames), so only `Σ_t R_tjᵀ v_t` is per vertex.
+/// products come from [`PairMoments`] (over T frames, once per pair of bones that share a
+/// vertex), so only `Σ_t R_tjᵀ v_t` is per vertex.
 /// A tiny proximal term keeps the step a descent where the matrix is near singular.
 ///
 /// `pull` (0 for none) adds `pull · |p − v_0|²` to each vertex's error, v_0 its position in
