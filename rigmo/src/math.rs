@@ -194,9 +194,36 @@ pub fn clamp_stretch(m: &DMat3, range: (f64, f64)) -> Option<DMat3> {
     if !m.is_finite() {
         return None;
     }
+    // Most maps are already in range: then the clamp is the identity, and the eigen
+    // decomposition behind the singular values (most of an extrapolated round's cost) is
+    // not needed. σ within the range is mᵀm's eigenvalues within its square.
+    if m.determinant() > 0.0 && eigenvalues_strictly_within(&(m.transpose() * *m), (range.0 * range.0, range.1 * range.1)) {
+        return Some(*m);
+    }
     let (u, sigma, v) = singular_parts(m);
     let s = sigma.to_array().map(|x| x.clamp(range.0, range.1));
     Some(u * DMat3::from_diagonal(DVec3::from_array(s)) * v.transpose())
+}
+
+/// Whether every eigenvalue of the symmetric `a` lies strictly inside (lo, hi): a − lo·I
+/// and hi·I − a both positive definite, by their leading principal minors (Sylvester's
+/// criterion). A few dozen operations, where the eigenvalues themselves take a Jacobi
+/// decomposition. An eigenvalue within rounding of a bound may go either way, which is
+/// harmless where the bounds are a guard, as [`crate::solver::transforms::SCALE_RANGE`] is.
+pub fn eigenvalues_strictly_within(a: &DMat3, (lo, hi): (f64, f64)) -> bool {
+    let positive_definite = |b: DMat3| {
+        let (b00, b01, b11) = (b.x_axis.x, b.y_axis.x, b.y_axis.y);
+        b00 > 0.0 && b00 * b11 - b01 * b01 > 0.0 && b.determinant() > 0.0
+    };
+    let shifted = |s: f64| DMat3::from_diagonal(DVec3::splat(s));
+    positive_definite(*a - shifted(lo)) && positive_definite(shifted(hi) - *a)
+}
+
+/// The rotation of `m`'s polar decomposition m = R·P (P symmetric positive definite), for
+/// det m > 0: the rotation nearest m, U·Vᵀ of its singular value decomposition, which is
+/// the R maximising tr(Rᵀ m), Horn's problem for S = mᵀ ([`horn_rotation`]).
+pub fn polar_rotation(m: &DMat3) -> DMat3 {
+    DMat3::from_quat(horn_rotation(&[m.x_axis.to_array(), m.y_axis.to_array(), m.z_axis.to_array()]))
 }
 
 /// `x` (in 2⁻¹³..2¹⁵) as a product a·b of two float16 values, the pair whose product is
@@ -425,7 +452,8 @@ impl ProcrustesSums {
 
     /// An affine motion `y ≈ R·P p + t` (R a rotation, P symmetric positive definite: any
     /// linear map of positive determinant, in polar form), P's eigenvalues (the map's
-    /// singular values) within `range` and passed through `round`, fitted from
+    /// singular values) within `range` and passed through `round` (`None`: left as
+    /// fitted), fitted from
     /// `start` by `alternations` pairs of steps; `None` where it fits no better than
     /// `start`. `source` holds what the fit needs of the points p alone, from the same
     /// pairs ([`AffineSource::new`]).
@@ -442,7 +470,7 @@ impl ProcrustesSums {
         source: &AffineSource,
         start: &Rigid,
         range: (f64, f64),
-        round: fn(f64) -> f64,
+        round: Option<fn(f64) -> f64>,
         alternations: usize,
     ) -> Option<Rigid> {
         let AffineSource {
@@ -471,8 +499,7 @@ impl ProcrustesSums {
         } else {
             start.rot
         };
-        let (u, _, v) = singular_parts(&from);
-        let mut rot = u * v.transpose();
+        let mut rot = polar_rotation(&from);
         let mut sym = rot.transpose() * from;
         for _ in 0..alternations {
             let b = e.transpose() * (rot.transpose() * c + c.transpose() * rot + sym * (2.0 * pull)) * e;
@@ -483,10 +510,18 @@ impl ProcrustesSums {
             if !fitted.is_finite() {
                 return None;
             }
-            let (values, vectors) = symmetric_eigen(fitted.transpose().to_cols_array_2d());
-            let axes = DMat3::from_cols_array_2d(&vectors).transpose();
-            let scales = DVec3::from_array(values.map(|x| round(x.clamp(range.0, range.1))));
-            sym = axes * DMat3::from_diagonal(scales) * axes.transpose();
+            sym = match round {
+                // Unrounded and within the range, P is the fit itself: the clamp would
+                // only rebuild it from its eigen-decomposition.
+                None if eigenvalues_strictly_within(&fitted, range) => fitted,
+                _ => {
+                    let (values, vectors) = symmetric_eigen(fitted.transpose().to_cols_array_2d());
+                    let axes = DMat3::from_cols_array_2d(&vectors).transpose();
+                    let round = round.unwrap_or(|x| x);
+                    let scales = DVec3::from_array(values.map(|x| round(x.clamp(range.0, range.1))));
+                    axes * DMat3::from_diagonal(scales) * axes.transpose()
+                }
+            };
             // Σ a (P p) yᵀ = P Σ a p yᵀ.
             let mut sum_pyt = [[0.0; 3]; 3];
             for (r, row) in sum_pyt.iter_mut().enumerate() {
@@ -882,6 +917,61 @@ mod tests {
     }
 
     #[test]
+    fn the_eigenvalue_range_test_agrees_with_the_decomposition() {
+        let axes = some_axes();
+        let sym = |d: [f64; 3]| axes * DMat3::from_diagonal(DVec3::from_array(d)) * axes.transpose();
+        let range = (0.5, 2.0);
+        assert!(eigenvalues_strictly_within(&sym([1.9, 0.51, 1.0]), range));
+        // One eigenvalue out on either side is not within.
+        for d in [
+            [2.1, 1.0, 1.0],
+            [1.0, 0.49, 1.0],
+            [1.0, 1.0, 2.0 + 1e-9],
+            [0.5 - 1e-9, 1.0, 1.0],
+            [1.0, -1.0, 1.0],
+        ] {
+            assert!(!eigenvalues_strictly_within(&sym(d), range), "{d:?}");
+        }
+        // The decomposition's answer wherever the eigenvalues are not within rounding of a
+        // bound, over a spread of matrices.
+        let mut answers = [0; 2];
+        for i in 0..2000 {
+            let f = |c: f64| 0.3 + 2.0 * ((i as f64 + c) * 0.618_033_988_749_895).fract();
+            let m = sheared(0.1 * i as f64, DVec3::new(f(0.1), f(0.4), f(0.7)), DVec3::ZERO).rot;
+            let a = (m + m.transpose()) * 0.5;
+            let (values, _) = symmetric_eigen(a.transpose().to_cols_array_2d());
+            let inside = values.iter().all(|&x| x > range.0 + 1e-9 && x < range.1 - 1e-9);
+            let outside = values.iter().any(|&x| x < range.0 - 1e-9 || x > range.1 + 1e-9);
+            let said = eigenvalues_strictly_within(&a, range);
+            assert!(if said { !outside } else { !inside }, "{values:?}: {said}");
+            answers[said as usize] += 1;
+        }
+        assert!(answers[0] > 100 && answers[1] > 100, "{answers:?}");
+    }
+
+    #[test]
+    fn the_polar_rotation_is_the_singular_value_decompositions() {
+        for (angle, scales) in [
+            (0.7, DVec3::new(1.25, 0.75, 1.5)),
+            (2.9, DVec3::new(0.6, 0.6, 1.9)),
+            (0.0, DVec3::ONE),
+        ] {
+            let m = sheared(angle, scales, DVec3::ZERO).rot;
+            let (u, _, v) = singular_parts(&m);
+            let r = polar_rotation(&m);
+            assert!((r - u * v.transpose()).abs_diff_eq(DMat3::ZERO, 1e-12), "{r:?}");
+            // R·P with P symmetric positive definite.
+            let p = r.transpose() * m;
+            assert!((p - p.transpose()).abs_diff_eq(DMat3::ZERO, 1e-12));
+        }
+        // A map in range is its own clamp, to the bit; one out of range is not.
+        let m = sheared(0.7, DVec3::new(1.25, 0.75, 1.5), DVec3::ZERO).rot;
+        assert_eq!(clamp_stretch(&m, (0.5, 2.0)), Some(m));
+        let clamped = clamp_stretch(&m, (0.5, 1.25)).unwrap();
+        assert!((singular_parts(&clamped).1 - DVec3::new(1.25, 1.25, 0.75)).length() < 1e-12);
+    }
+
+    #[test]
     fn singular_parts_rebuild_the_map_from_two_rotations() {
         let m = sheared(0.7, DVec3::new(1.25, 0.75, 1.5), DVec3::ZERO).rot;
         let (u, s, v) = singular_parts(&m);
@@ -933,7 +1023,7 @@ mod tests {
         }
         let rigid = sums.solve(&DMat3::IDENTITY).unwrap();
         let source = AffineSource::new(sums.weight, sums.sum_p, &ppt).unwrap();
-        let fit = sums.solve_affine(&source, &rigid, (0.5, 2.0), round_to_f16_pair, 2).unwrap();
+        let fit = sums.solve_affine(&source, &rigid, (0.5, 2.0), Some(round_to_f16_pair), 2).unwrap();
         // To the flat-support pull's bias (1e-6 of the spread).
         assert!(
             (fit.rot - truth.rot).abs_diff_eq(DMat3::ZERO, 1e-7),
@@ -943,9 +1033,11 @@ mod tests {
         );
         assert!((fit.trans - truth.trans).length() < 1e-7);
         // From the answer itself there is nothing better.
-        assert!(sums.solve_affine(&source, &fit, (0.5, 2.0), round_to_f16_pair, 2).is_none());
+        assert!(sums.solve_affine(&source, &fit, (0.5, 2.0), Some(round_to_f16_pair), 2).is_none());
         // Clamped, every singular value is a stretch the files hold, within the range.
-        let clamped = sums.solve_affine(&source, &rigid, (0.875, 1.125), round_to_f16_pair, 2).unwrap();
+        let clamped = sums
+            .solve_affine(&source, &rigid, (0.875, 1.125), Some(round_to_f16_pair), 2)
+            .unwrap();
         for s in singular_parts(&clamped.rot).1.to_array() {
             assert!((0.875 - 1e-12..=1.125 + 1e-12).contains(&s), "{s}");
             assert!((round_to_f16_pair(s) - s).abs() < 1e-12, "{s}");

@@ -79,7 +79,7 @@ pub struct SolverConfig {
     /// motion fitted as any affine map whose singular values lie in 0.5..2, rounded at the
     /// end to products of two float16 values, with the bind pose moved on where the bind-pose rounds
     /// may run and a weight step in one round of every [`rest::ROUNDS_PER_WEIGHT_STEP`]);
-    /// `Auto` allows as many as the bind-pose rounds ([`SolverConfig::scale_limit`]), and
+    /// `Auto` allows twice as many as the bind-pose rounds ([`SolverConfig::scale_limit`]), and
     /// `Fixed(0)` keeps every bone rigid (SE(3) tracks only, v0.20.0's rigs).
     pub scale_iterations: Iterations,
     /// Largest factor by which each stretch round first carries the stretched tracks
@@ -138,11 +138,14 @@ impl SolverConfig {
     }
 
     /// The most scale rounds for a sequence whose full-mesh alternation was bound to
-    /// `iteration_limit` iterations: `Auto` gives what `Auto` gives the bind-pose rounds
-    /// ([`SolverConfig::rest_limit`]); the rounds stop at the same stall level, mostly
-    /// long before it.
+    /// `iteration_limit` iterations: `Auto` gives [`scale::AUTO_ROUNDS_FACTOR`] times what
+    /// `Auto` gives the bind-pose rounds ([`SolverConfig::rest_limit`]); the rounds stop
+    /// at the same stall level, on the MD2 characters long before it.
     pub fn scale_limit(&self, iteration_limit: usize) -> usize {
-        rounds_limit(self.scale_iterations, iteration_limit)
+        match self.scale_iterations {
+            Iterations::Auto => rounds_limit(Iterations::Auto, iteration_limit).saturating_mul(scale::AUTO_ROUNDS_FACTOR),
+            fixed => rounds_limit(fixed, iteration_limit),
+        }
     }
 }
 
@@ -1001,7 +1004,7 @@ pub fn quantize_rig(seq: &Sequence, rig: Rig, scale: u32, sweeps: usize) -> Rig 
     let scaled = stretch.iter().any(|&m| m);
     for _ in 0..sweeps {
         if scaled {
-            transforms::update_scaled(&bind, &influences, &mut world, k, &stretch, crate::math::round_to_f16_pair);
+            transforms::update_scaled(&bind, &influences, &mut world, k, &stretch, Some(crate::math::round_to_f16_pair));
         } else {
             transforms::update(&bind, &influences, &mut world, k);
         }

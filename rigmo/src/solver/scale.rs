@@ -86,7 +86,7 @@ pub fn refine(
         if best.rounds.is_multiple_of(super::rest::ROUNDS_PER_WEIGHT_STEP) {
             weights::update(&at, &wor, k, cfg, &mut inf);
         }
-        let mut e = transforms::update_scaled(&at, &inf, &mut wor, k, &scaled, |x| x);
+        let mut e = transforms::update_scaled(&at, &inf, &mut wor, k, &scaled, None);
         let undone = momentum.end_round(start, e, err_now, &mut wor, &mut inf);
         if undone {
             e = err_now;
@@ -117,6 +117,15 @@ pub fn refine(
     }
     best
 }
+
+/// How many times the bind-pose rounds' automatic bound the stretch rounds get. They gain
+/// long after the bind-pose rounds stop (every articulated or soft sequence ran to its
+/// bound at 1): against 1, with v0.25.0's faster rounds, in one run (session 40) fox_walk
+/// 0.000389 → 0.000302, fox_run 0.000764 → 0.000581, cesiumman_walk 0.01039 → 0.00983
+/// and a 10,000-vertex soft body (`tools/large_caches.py jelly`) 0.00603 → 0.00490, for
+/// 1.39×, 1.59×, 1.25× and 1.33× the time; the five that stall earlier (the MD2
+/// characters, fox_survey) wrote the same bytes.
+pub const AUTO_ROUNDS_FACTOR: usize = 2;
 
 /// What the extrapolated stretch rounds' bind-pose steps charge for moving the bind pose off the
 /// input's first frame: a move of RMS δ (a fraction of the bounding-box diagonal) costs

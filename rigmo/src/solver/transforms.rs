@@ -236,7 +236,7 @@ pub const STRETCH_ALTERNATIONS: usize = 2;
 /// As [`update`], but a bone marked in `scaled` [K] moves by the best affine motion L p + t
 /// with L's singular values within [`SCALE_RANGE`], each passed through `round`
 /// ([`crate::math::round_to_f16_pair`] for what the files hold; the stretch rounds leave
-/// them unrounded until their end, [`round_stretches`]) and det L > 0
+/// them unrounded, `None`, until their end, [`round_stretches`]) and det L > 0
 /// ([`crate::math::ProcrustesSums::solve_affine`]); the others stay rigid. Each update is
 /// kept only where it fits better than the bone's last motion, so it never raises the
 /// error.
@@ -246,7 +246,7 @@ pub fn update_scaled(
     world: &mut [Rigid],
     k: usize,
     scaled: &[bool],
-    round: fn(f64) -> f64,
+    round: Option<fn(f64) -> f64>,
 ) -> f64 {
     step(seq, influences, world, k, Some((scaled, round)))
 }
@@ -270,7 +270,7 @@ pub fn round_stretches(seq: &Sequence, influences: &[Influences], world: &mut [R
 }
 
 /// The bones an affine step marks [K] and how it rounds their stretches.
-type AffineBones<'a> = (&'a [bool], fn(f64) -> f64);
+type AffineBones<'a> = (&'a [bool], Option<fn(f64) -> f64>);
 
 fn step(seq: &Sequence, influences: &[Influences], world: &mut [Rigid], k: usize, scaled: Option<AffineBones>) -> f64 {
     let support = supports(influences, k);

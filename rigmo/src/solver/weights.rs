@@ -66,39 +66,45 @@ impl PairMoments {
         Self::build(world, k, frames, &|j| &lists[j])
     }
 
-    /// Row j sums the pairs (j, l) for l in `partners(j)`, each over the frames in order.
+    /// Row j sums the pairs (j, l) for l in `partners(j)` (a symmetric relation), each
+    /// over the frames in order. The sums are symmetric, A_lj = A_jlᵀ, u_lj = u_jl and
+    /// s_lj = s_jl, term by term in the same order (a product's transpose, a sum of two
+    /// terms swapped, a dot product), so only l ≥ j is summed and the rest mirrored: the
+    /// same bits in half the work.
     fn build<'a>(world: &[Rigid], k: usize, frames: usize, partners: &(dyn Fn(usize) -> &'a [u32] + Sync)) -> Self {
-        let rows: Vec<(Vec<DMat3>, Vec<DVec3>, Vec<f64>)> = (0..k)
+        let rows: Vec<Vec<(usize, DMat3, DVec3, f64)>> = (0..k)
             .into_par_iter()
             .map(|j| {
-                let mut a = vec![DMat3::ZERO; k];
-                let mut u = vec![DVec3::ZERO; k];
-                let mut s = vec![0.0; k];
-                let partners = partners(j);
+                let upper: Vec<usize> = partners(j).iter().map(|&l| l as usize).filter(|&l| l >= j).collect();
+                let mut sums = vec![(DMat3::ZERO, DVec3::ZERO, 0.0); upper.len()];
                 for t in 0..frames {
                     let mj = &world[t * k + j];
                     let rjt = mj.rot.transpose();
-                    for &l in partners {
-                        let l = l as usize;
+                    for (&l, (a, u, s)) in upper.iter().zip(sums.iter_mut()) {
                         let ml = &world[t * k + l];
-                        a[l] += rjt * ml.rot;
-                        u[l] += rjt * ml.trans + ml.rot.transpose() * mj.trans;
-                        s[l] += mj.trans.dot(ml.trans);
+                        *a += rjt * ml.rot;
+                        *u += rjt * ml.trans + ml.rot.transpose() * mj.trans;
+                        *s += mj.trans.dot(ml.trans);
                     }
                 }
-                (a, u, s)
+                upper.into_iter().zip(sums).map(|(l, (a, u, s))| (l, a, u, s)).collect()
             })
             .collect();
         let mut out = PairMoments {
             k,
-            a: Vec::with_capacity(k * k),
-            u: Vec::with_capacity(k * k),
-            s: Vec::with_capacity(k * k),
+            a: vec![DMat3::ZERO; k * k],
+            u: vec![DVec3::ZERO; k * k],
+            s: vec![0.0; k * k],
         };
-        for (a, u, s) in rows {
-            out.a.extend(a);
-            out.u.extend(u);
-            out.s.extend(s);
+        for (j, row) in rows.into_iter().enumerate() {
+            for (l, a, u, s) in row {
+                out.a[j * k + l] = a;
+                out.a[l * k + j] = a.transpose();
+                out.u[j * k + l] = u;
+                out.u[l * k + j] = u;
+                out.s[j * k + l] = s;
+                out.s[l * k + j] = s;
+            }
         }
         out
     }
@@ -228,21 +234,20 @@ fn solve_vertex(
     for b in 0..k {
         s.candidate_err.push((moments.gram(b, b, p) - 2.0 * h(b), b as u32));
     }
-    // Only the best `extra` are needed, so select them before sorting (the order is total:
-    // error, then bone).
+    // Only the set of the best `extra` matters (the candidates are sorted by bone below), so
+    // they are selected, not sorted (the order is total: error, then bone).
     let order = |a: &(f64, u32), b: &(f64, u32)| a.0.partial_cmp(&b.0).unwrap_or(std::cmp::Ordering::Equal).then(a.1.cmp(&b.1));
     if extra > 0 && extra < s.candidate_err.len() {
         s.candidate_err.select_nth_unstable_by(extra - 1, order);
-        s.candidate_err.truncate(extra);
     }
-    s.candidate_err.sort_by(order);
+    s.candidate_err.truncate(extra);
     s.cands.clear();
     for (b, _) in inf.iter() {
         if !s.cands.contains(&b) {
             s.cands.push(b);
         }
     }
-    for &(_, b) in s.candidate_err.iter().take(extra) {
+    for &(_, b) in &s.candidate_err {
         if !s.cands.contains(&b) {
             s.cands.push(b);
         }
