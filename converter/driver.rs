@@ -60,6 +60,9 @@ pub struct Converted {
     /// Error of the rig against the input (before any output quantisation).
     pub metrics: Metrics,
     pub seconds_solve: f64,
+    /// Of `seconds_solve`, the rounding of the weights to the file's encoding and the
+    /// transforms' refit to them ([`rigmo::solver::quantize_rig`]).
+    pub seconds_quantize: f64,
     pub seconds_metrics: f64,
 }
 
@@ -118,6 +121,7 @@ pub fn convert_with(
         }
     };
     let (rig, solve) = rigmo::solver::best_of_tries(&opts.solver, progress, solve_once).map_err(rig_err)?;
+    let quantize_started = Instant::now();
     let mut rig = rigmo::solver::quantize_rig(&seq, rig, opts.weights.scale(), QUANTIZED_REFIT_SWEEPS);
     // The bind pose the rig was fitted to: the first frame, or where the solver moved it.
     let bind = rig.rest.take().unwrap_or_else(|| rest.clone());
@@ -125,6 +129,7 @@ pub fn convert_with(
     let mut solve = solve;
     solve.bones_pruned += solve.bones_used - rig.bone_count();
     solve.bones_used = rig.bone_count();
+    let seconds_quantize = quantize_started.elapsed().as_secs_f64();
     let seconds_solve = started.elapsed().as_secs_f64();
     let started = Instant::now();
     let metrics = measure(mesh, &bind, &rig, opts.chamfer_frames);
@@ -134,6 +139,7 @@ pub fn convert_with(
         solve,
         metrics,
         seconds_solve,
+        seconds_quantize,
         seconds_metrics: started.elapsed().as_secs_f64(),
     })
 }

@@ -101,7 +101,13 @@ pub fn asset_report(
         },
         "metrics": c.metrics,
         "sizes": {"raw_cache_bytes": raw, "outputs": outputs_json},
-        "seconds": {"read": seconds.read, "solve": seconds.solve, "metrics": seconds.metrics, "write": seconds.write},
+        "seconds": {
+            "read": seconds.read, "solve": seconds.solve, "metrics": seconds.metrics, "write": seconds.write,
+            "solve_stages": {
+                "search": c.solve.seconds.search, "bind_pose": c.solve.seconds.bind_pose,
+                "stretch": c.solve.seconds.stretch, "quantize": c.seconds_quantize,
+            },
+        },
         "peak_memory_mib": peak_memory_mib,
         "warnings": mesh.source.warnings,
     })

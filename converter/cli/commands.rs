@@ -821,6 +821,15 @@ pub(crate) fn convert_asset(
         network.as_ref().map(|(model, start)| (model.as_ref(), *start)),
         progress,
     )?;
+    let stages = &converted.solve.seconds;
+    tracing::debug!(
+        "solved in {:.3} s: search {:.3} s, bind-pose rounds {:.3} s, stretch rounds {:.3} s, weight quantization {:.3} s",
+        converted.seconds_solve,
+        stages.search,
+        stages.bind_pose,
+        stages.stretch,
+        converted.seconds_quantize
+    );
     let t1 = Instant::now();
     let gltf_opts = GltfOptions {
         weights: settings.weights,

@@ -118,6 +118,14 @@ fn batch_converts_mirrors_carries_on_and_reports() {
     for a in batch["assets"].as_array().unwrap().iter().filter(|a| a["status"] == "converted") {
         assert_valid_report(&a["report"]);
         assert_valid_report(&load(&d.join(a["report_file"].as_str().unwrap())));
+        // The solve's stages are parts of its time.
+        let seconds = &a["report"]["seconds"];
+        let stages: f64 = ["search", "bind_pose", "stretch", "quantize"]
+            .iter()
+            .map(|s| seconds["solve_stages"][s].as_f64().expect("a stage's seconds"))
+            .sum();
+        let solve = seconds["solve"].as_f64().unwrap();
+        assert!(stages > 0.0 && stages <= solve, "{seconds}");
     }
 
     // A second run skips what is up to date; --force and changed options redo it.

@@ -23,6 +23,7 @@ use crate::skinning::{Influences, MAX_INFLUENCES};
 use glam::DVec3;
 use rayon::prelude::*;
 use serde::Serialize;
+use std::time::Instant;
 
 /// Solver settings; every field is a CLI flag of `rigmo convert`.
 #[derive(Clone, Debug, PartialEq, Serialize, serde::Deserialize)]
@@ -472,6 +473,25 @@ pub struct SolveReport {
     /// The seed of the solve whose rig was kept (`SolverConfig::seed`, or a later one of
     /// its `tries`).
     pub seed: u64,
+    /// Wall-clock seconds of the kept solve's stages. The only part of a report that
+    /// changes from run to run.
+    pub seconds: StageSeconds,
+}
+
+/// Wall-clock seconds per stage of one solve, so that a user can see where a long solve
+/// went and which bound (`--iterations`, `--rest-iterations`, `--scale-iterations`) to
+/// lower.
+#[derive(Clone, Copy, Debug, Default, Serialize)]
+pub struct StageSeconds {
+    /// From the start of the solve to the end of the alternation: the starts (clustering,
+    /// the network's proposal), the pilots, the coarse search and the full-mesh
+    /// alternation.
+    pub search: f64,
+    /// The bind-pose rounds ([`rest::refine`]).
+    pub bind_pose: f64,
+    /// The stretch rounds ([`scale::refine`]) with the dropping of small stretches and
+    /// their rounding to what the files hold.
+    pub stretch: f64,
 }
 
 /// One progress event: which stage and, during the alternation, the current E_RMS.
@@ -649,6 +669,7 @@ pub fn solve_with_proposal(
     proposal: Option<Proposal>,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<(Rig, SolveReport), RigError> {
+    let started = Instant::now();
     validate(cfg)?;
     let n = seq.vertices;
     let t_count = seq.frame_count;
@@ -668,7 +689,7 @@ pub fn solve_with_proposal(
             set_aside_iterations: state.set_aside.1,
             ..report
         };
-        return Ok(finish(seq, cfg, state, report, k_req, diag, progress));
+        return Ok(finish(seq, cfg, state, report, k_req, started, progress));
     };
     // 1-2 on a subsample, then 2 again on the full mesh from its rig.
     let sub = coarse::subsample(seq, size);
@@ -701,7 +722,7 @@ pub fn solve_with_proposal(
     let mut state = State::start(seq, influences, coarse_state.world, coarse_state.k, diag);
     state.reseeded = coarse_state.reseeded;
     alternate(seq, cfg, &mut state, full_limit, true, diag, progress);
-    Ok(finish(seq, cfg, state, report, k_req, diag, progress))
+    Ok(finish(seq, cfg, state, report, k_req, started, progress))
 }
 
 /// The searches of a coarse solve: `cfg.coarse_tries` of them on the subsample, the first
@@ -906,9 +927,12 @@ fn finish(
     mut state: State,
     mut report: SolveReport,
     k_req: usize,
-    diag: f64,
+    started: Instant,
     progress: &mut dyn FnMut(Progress),
 ) -> (Rig, SolveReport) {
+    report.seconds.search = started.elapsed().as_secs_f64();
+    let stage = Instant::now();
+    let diag = seq.diagonal();
     report.seed = cfg.seed;
     report.iterations = state.iterations_done;
     report.e_rms_history = state.history.clone();
@@ -930,6 +954,8 @@ fn finish(
         progress,
     );
     report.rest_iterations = refined.rounds;
+    report.seconds.bind_pose = stage.elapsed().as_secs_f64();
+    let stage = Instant::now();
     report.rest_e_rms = crate::metrics::e_rms_from_sum(refined.err, seq.vertices, seq.frame_count, diag);
     let scale_rounds = if no_iterations {
         0
@@ -960,6 +986,7 @@ fn finish(
         err
     };
     report.scale_e_rms = crate::metrics::e_rms_from_sum(err, seq.vertices, seq.frame_count, diag);
+    report.seconds.stretch = stage.elapsed().as_secs_f64();
     let moved = bind_rest.iter().zip(seq.rest).map(|(a, b)| (*a - *b).length()).fold(0.0, f64::max);
     report.rest_moved = if diag > 0.0 { moved / diag } else { 0.0 };
     let (influences, world, kept) = prune(state.influences, state.world, state.k, seq.frame_count);
@@ -1028,6 +1055,7 @@ pub fn solve_from_influences(
     k: usize,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<(Rig, SolveReport), RigError> {
+    let started = Instant::now();
     validate(cfg)?;
     let n = seq.vertices;
     if influences.len() != n || k == 0 {
@@ -1045,7 +1073,13 @@ pub fn solve_from_influences(
     let labels: Vec<u32> = influences.iter().map(crate::skinning::strongest_bone).collect();
     let mut world = transforms::fit_hard(seq, &labels, k);
     transforms::update(seq, &influences, &mut world, k);
-    Ok(refine_from(seq, cfg, State::start(seq, influences, world, k, diag), progress))
+    Ok(refine_from(
+        seq,
+        cfg,
+        State::start(seq, influences, world, k, diag),
+        started,
+        progress,
+    ))
 }
 
 /// Each bone's total weight and weighted rest-pose centroid (the origin for a bone
@@ -1106,12 +1140,13 @@ pub fn solve_from_labels(
     k: usize,
     progress: &mut dyn FnMut(Progress),
 ) -> Result<(Rig, SolveReport), RigError> {
+    let started = Instant::now();
     validate(cfg)?;
     check_labels(seq, &labels, k)?;
     let diag = seq.diagonal();
     let samples = sample_frames(seq.frame_count, cfg.sample_frames);
     let labels = partition_start(seq, cfg, &samples, labels, k, progress);
-    Ok(refine_from(seq, cfg, State::from_labels(seq, &labels, diag), progress))
+    Ok(refine_from(seq, cfg, State::from_labels(seq, &labels, diag), started, progress))
 }
 
 fn check_labels(seq: &Sequence, labels: &[u32], k: usize) -> Result<(), RigError> {
@@ -1155,7 +1190,13 @@ fn partition_start(
 
 /// The alternation from a given start, then [`finish`]: the part the solves from a given
 /// start share.
-fn refine_from(seq: &Sequence, cfg: &SolverConfig, mut state: State, progress: &mut dyn FnMut(Progress)) -> (Rig, SolveReport) {
+fn refine_from(
+    seq: &Sequence,
+    cfg: &SolverConfig,
+    mut state: State,
+    started: Instant,
+    progress: &mut dyn FnMut(Progress),
+) -> (Rig, SolveReport) {
     let diag = seq.diagonal();
     let k = state.k;
     let limit = cfg.iterations.limit(seq.vertices, seq.frame_count);
@@ -1166,7 +1207,7 @@ fn refine_from(seq: &Sequence, cfg: &SolverConfig, mut state: State, progress: &
         tolerance: cfg.tolerance.at(limit),
         ..Default::default()
     };
-    finish(seq, cfg, state, report, k, diag, progress)
+    finish(seq, cfg, state, report, k, started, progress)
 }
 
 /// E_RMS at which a fit counts as exact: written positions are float32, whose relative
