@@ -123,9 +123,13 @@ pub fn refine(
 /// bound at 1): against 1, with v0.25.0's faster rounds, in one run (session 40) fox_walk
 /// 0.000389 → 0.000302, fox_run 0.000764 → 0.000581, cesiumman_walk 0.01039 → 0.00983
 /// and a 10,000-vertex soft body (`tools/large_caches.py jelly`) 0.00603 → 0.00490, for
-/// 1.39×, 1.59×, 1.25× and 1.33× the time; the five that stall earlier (the MD2
-/// characters, fox_survey) wrote the same bytes.
-pub const AUTO_ROUNDS_FACTOR: usize = 2;
+/// 1.39×, 1.59×, 1.25× and 1.33× the time. At 2 (v0.25.0) four still ran to the bound;
+/// at 4 (session 45) fox_run stalls at 5034 rounds (0.000581 → 0.000529), morphsphere at
+/// 4472 (0.00997 → 0.00894), dembones_bone at 4008 (0.00939 → 0.00938) and jelly at 5858
+/// (0.00490 → 0.00386, 0.79×, where the time doubles), so the bound is now a guard for
+/// soft bodies that keep gaining, and the stall level ends the rest. Sequences that stall
+/// under the old bound write the same bytes.
+pub const AUTO_ROUNDS_FACTOR: usize = 4;
 
 /// What the extrapolated stretch rounds' bind-pose steps charge for moving the bind pose off the
 /// input's first frame: a move of RMS δ (a fraction of the bounding-box diagonal) costs

@@ -1356,10 +1356,10 @@ fn extrapolated_stretch_rounds_fit_closer_than_plain_ones() {
 }
 
 #[test]
-fn automatic_stretch_rounds_get_twice_the_bind_pose_rounds_bound() {
+fn automatic_stretch_rounds_get_four_times_the_bind_pose_rounds_bound() {
     let cfg = SolverConfig::default();
     assert_eq!(cfg.rest_limit(7), 14);
-    assert_eq!(cfg.scale_limit(7), 2 * cfg.rest_limit(7));
+    assert_eq!(cfg.scale_limit(7), 4 * cfg.rest_limit(7));
     // A bound the user sets is the bound.
     for n in [0, 20] {
         let fixed = SolverConfig {
