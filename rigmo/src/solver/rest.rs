@@ -377,11 +377,15 @@ mod tests {
         (rig.influences, world, k, err, before)
     }
 
+    /// A solve that ends at the alternation's rigid rig, where the bind-pose rounds start
+    /// in the pipeline: no bind-pose rounds of its own and no stretch rounds, whose affine
+    /// motions the rigid transform step of these rounds would only replace.
     fn cylinder_config() -> SolverConfig {
         SolverConfig {
             bones: 3,
             iterations: super::super::Iterations::Fixed(30),
             rest_iterations: super::super::Iterations::Fixed(0),
+            scale_iterations: super::super::Iterations::Fixed(0),
             ..Default::default()
         }
     }
