@@ -80,7 +80,7 @@ pub struct SolverConfig {
     /// motion fitted as any affine map whose singular values lie in 0.5..2, rounded at the
     /// end to products of two float16 values, with the bind pose moved on where the bind-pose rounds
     /// may run and a weight step in one round of every [`rest::ROUNDS_PER_WEIGHT_STEP`]);
-    /// `Auto` allows four times as many as the bind-pose rounds ([`SolverConfig::scale_limit`]), and
+    /// `Auto` allows [`scale::AUTO_ROUNDS_FACTOR`] times as many as the bind-pose rounds ([`SolverConfig::scale_limit`]), and
     /// `Fixed(0)` keeps every bone rigid (SE(3) tracks only, v0.20.0's rigs).
     pub scale_iterations: Iterations,
     /// Largest factor by which each stretch round first carries the stretched tracks
