@@ -14,9 +14,10 @@ Markdown tables from rigmo's own reports.
    two final E_RMS (both runs reach it). Each run's E_RMS history gives the iterations it needs to get there, and the solve
    is re-run with exactly that many iterations to time it (initialisation included). The
    ratio is cluster seconds / network seconds: above 1, the network start is faster.
-   This table's runs all have --rest-iterations 0: the history is the alternation's, and
-   the bind-pose rounds that follow it (the same for either start) would lower the final
-   E_RMS below anything the history holds.
+   This table's runs all have --rest-iterations 0 --scale-iterations 0: the history is the
+   alternation's, and the bind-pose and stretch rounds that follow it (the same for either
+   start) would lower the final E_RMS below anything the history holds, so that both runs
+   would be timed at their whole bound.
 """
 
 import json
@@ -64,8 +65,8 @@ def main():
             z = summary(run(rigmo, s, netw + ["--iterations", "0"], tmp))
             final.append(f"| {name} | {c[0]:.4f} | {c[2]:.2f} | {c[3]:.2e} | {a[0]:.4f} | {a[2]:.2f} | {n[0]:.4f} | {n[2]:.2f} | {n[3]:.2e} "
                          f"| {w[0]:.4f} | {w[2]:.2f} | {z[0]:.3f} | {z[3]:.2e} |")
-            # Without the bind-pose rounds, so that the history ends at the final error.
-            no_rounds = ["--rest-iterations", "0"]
+            # Without the bind-pose and stretch rounds, so that the history ends at the final error.
+            no_rounds = ["--rest-iterations", "0", "--scale-iterations", "0"]
             hc, hn = run(rigmo, s, clu + no_rounds, tmp), run(rigmo, s, net + no_rounds, tmp)
             # The reports round nothing, so the comparison is on the same numbers rigmo printed.
             target = max(hc["metrics"]["e_rms"], hn["metrics"]["e_rms"])
