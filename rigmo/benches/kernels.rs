@@ -1,6 +1,7 @@
-//! Kernel benchmarks: LBS, the transform step, the weight step and the rotation solve on a
-//! synthetic bending cylinder (8 bones, 96 rings × 10 = 960 vertices, 60 frames), and the
-//! two steps again at 10,080 vertices, 80 frames and 48 bones. Run `cargo bench -p rigmo`.
+//! Kernel benchmarks: LBS, the transform step (rigid, and affine as in the stretch rounds),
+//! the weight step and the rotation solve on a synthetic bending cylinder (8 bones, 96
+//! rings × 10 = 960 vertices, 60 frames), and the three steps again at 10,080 vertices, 80
+//! frames and 48 bones. Run `cargo bench -p rigmo`.
 //! The cylinder is exactly a skinned mesh, so the steps are also timed on a copy with a
 //! per-vertex wobble that no rig reproduces, as on real caches (the transform step takes
 //! another path where the fit is within rounding).
@@ -44,6 +45,14 @@ fn bench_steps(group: &mut BenchmarkGroup<WallTime>, suffix: &str, seq: &Sequenc
         b.iter(|| {
             let mut w = world.to_vec();
             transforms::update(seq, &rig.influences, &mut w, k)
+        })
+    });
+    // The stretch rounds' transform step: every bone fitted as an affine map.
+    let every_bone = vec![true; k];
+    group.bench_function(format!("affine transform step (all frames{suffix})"), |b| {
+        b.iter(|| {
+            let mut w = world.to_vec();
+            transforms::update_scaled(seq, &rig.influences, &mut w, k, &every_bone, None)
         })
     });
     group.bench_function(format!("weight step (all vertices{suffix})"), |b| {
