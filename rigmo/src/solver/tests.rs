@@ -1369,3 +1369,47 @@ fn automatic_stretch_rounds_get_four_times_the_bind_pose_rounds_bound() {
         assert_eq!(fixed.scale_limit(7), n);
     }
 }
+
+/// A galloping or walking capture travels: the body moves several of its own sizes and
+/// turns while the limbs move. Carrying every frame of a bending cylinder along such a path
+/// must leave the fit as good as in place: nothing in the solver may depend on where in the
+/// world a frame is, only on the shapes. Measured (session 50): E_RMS 9.2e-5 in place,
+/// 9.8e-5 travelling, the difference about what rounding the far frames to float32 costs.
+#[test]
+fn travelling_and_turning_fits_as_well_as_in_place() {
+    let (rest, frames) = bending_cylinder(3, 30);
+    let n = rest.len();
+    let diag = crate::math::bbox_diagonal(rest.iter().copied());
+    let travelled: Vec<[f32; 3]> = frames
+        .chunks(n)
+        .enumerate()
+        .flat_map(|(t, frame)| {
+            // Eight diagonals forward and one whole turn about the vertical over the sequence.
+            let s = t as f64 / 29.0;
+            let path = Rigid::from_quat_trans(
+                DQuat::from_rotation_y(std::f64::consts::TAU * s),
+                DVec3::new(0.0, 0.0, 8.0 * diag * s),
+            );
+            frame.iter().map(move |p| {
+                let v = path.apply(DVec3::new(p[0] as f64, p[1] as f64, p[2] as f64));
+                [v.x as f32, v.y as f32, v.z as f32]
+            })
+        })
+        .collect();
+    let cfg = SolverConfig {
+        bones: 4,
+        ..Default::default()
+    };
+    let fit = |frames: &[[f32; 3]]| {
+        let seq = Sequence::new(&rest, frames).unwrap();
+        let (rig, report) = solve(&seq, &cfg, &mut quiet).unwrap();
+        (rig_e_rms(&seq, &rig), report.bones_used)
+    };
+    let (in_place, used_in_place) = fit(&frames);
+    let (moving, used_moving) = fit(&travelled);
+    assert!(used_moving >= used_in_place.min(3), "{used_moving} bones against {used_in_place}");
+    assert!(
+        moving < 1.25 * in_place + 1e-4,
+        "E_RMS {moving} travelling against {in_place} in place"
+    );
+}
