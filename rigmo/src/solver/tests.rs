@@ -1380,12 +1380,13 @@ fn travelling_and_turning_fits_as_well_as_in_place() {
     let (rest, frames) = bending_cylinder(3, 30);
     let n = rest.len();
     let diag = crate::math::bbox_diagonal(rest.iter().copied());
+    let last_frame = (frames.len() / n - 1) as f64;
     let travelled: Vec<[f32; 3]> = frames
         .chunks(n)
         .enumerate()
         .flat_map(|(t, frame)| {
             // Eight diagonals forward and one whole turn about the vertical over the sequence.
-            let s = t as f64 / 29.0;
+            let s = t as f64 / last_frame;
             let path = Rigid::from_quat_trans(
                 DQuat::from_rotation_y(std::f64::consts::TAU * s),
                 DVec3::new(0.0, 0.0, 8.0 * diag * s),
